@@ -8,7 +8,8 @@ iteration is therefore linear in the drive's length.
 
 The iteration follows gtsam's ``LevenbergMarquardtOptimizer`` with its defaults: damping ``lambda I``
 added as one unit prior per variable, a step is accepted when it lowers the cost, lambda is divided by
-``lambda_factor`` after an accepted step and multiplied by it after a rejected one. The cost is ``graph.error`` (half the squared
+``lambda_factor`` after an accepted step and multiplied by it after a rejected one (or when the damped
+system is indeterminate for the elimination). The cost is ``graph.error`` (half the squared
 whitened error, robust losses included), so accepted steps decrease it monotonically. It stops when an
 accepted step lowers the cost by less than ``relative_tolerance`` (relatively) or
 ``absolute_tolerance``, when no step is accepted below ``lambda_max``, or after ``max_iterations``.
@@ -111,15 +112,19 @@ def levenberg_marquardt(
             for key, eye in damping:
                 d = eye.shape[0]
                 damped.add(key, root * eye, zero.setdefault(d, np.zeros(d)))
-            delta = damped.optimize(ordering)
+            try:
+                delta = damped.optimize(ordering)
+            except RuntimeError:  # indeterminate at this damping: damp more, as gtsam's LM does
+                delta = None
             solve_s += time.perf_counter() - t0
-            t0 = time.perf_counter()
-            trial = values.retract(delta)
-            new_cost = graph.error(trial)
-            error_s += time.perf_counter() - t0
-            if math.isfinite(new_cost) and new_cost < cost:
-                accepted = True
-                break
+            if delta is not None:
+                t0 = time.perf_counter()
+                trial = values.retract(delta)
+                new_cost = graph.error(trial)
+                error_s += time.perf_counter() - t0
+                if math.isfinite(new_cost) and new_cost < cost:
+                    accepted = True
+                    break
             n_rejected += 1
             lam *= cfg.lambda_factor
         if not accepted:

@@ -120,6 +120,8 @@ class FactorBuilder:
         d = config.doppler
         est = gtsam.noiseModel.mEstimator
         self._kernel = (est.Cauchy if d.kernel == "cauchy" else est.Huber).Create(d.kernel_k)
+        # Robust weight below which a measurement counts as rejected.
+        self.rejection_weight = float(self._kernel.weight(d.rejection_sigma))
         m = config.motion
         r, t = m.standstill_rotation_sigma_rad, m.standstill_translation_sigma_m
         self._standstill = gtsam.noiseModel.Diagonal.Sigmas(np.array([r, r, r, t, t, t]))

@@ -26,20 +26,28 @@ class DopplerConfig(_Frozen):
         10.0, ge=0.0, description="C/N0 term of the variance: ``coeff * 10^(-cn0/10)`` (m/s)^2."
     )
     sigma_speed_mps: float = Field(
-        0.05, ge=0.0, description="Wheel-speed error seen along the horizontal line of sight: ``(s cos el)^2``."
+        0.05,
+        ge=0.0,
+        description="Wheel-speed error seen along the horizontal line of sight: ``(s cos el)^2``.",
     )
     kernel: Literal["cauchy", "huber"] = Field(
         "cauchy",
         description="M-estimator acting on each satellite's whitened residual. Cauchy down-weights NLOS "
         "errors of many sigmas almost to nothing; Huber keeps a linear pull.",
     )
-    kernel_k: float = Field(2.0, gt=0.0, description="Kernel width on the whitened residual.")
-    rejection_weight: float = Field(
-        0.25,
+    kernel_k: float = Field(
+        0.5,
         gt=0.0,
-        lt=1.0,
-        description="A measurement whose robust weight ends below this counts as rejected (NLOS); for "
-        "Cauchy with k = 2 that is a residual above 3.5 sigma.",
+        description="Kernel width on the whitened residual. Narrow: in a street canyon most NLOS "
+        "pseudorange rates are off by a few tenths of a m/s, which a width of several sigma would let "
+        "bias the heading (measured on simulated Shinjuku drives: k = 0.5 halves the error per 100 m "
+        "of k = 2).",
+    )
+    rejection_sigma: float = Field(
+        3.0,
+        gt=0.0,
+        description="A measurement counts as rejected (NLOS) when its robust weight at the final states is "
+        "below the kernel's weight at this whitened residual.",
     )
 
 
@@ -91,9 +99,15 @@ class MotionConfig(_Frozen):
 
 
 class PriorConfig(_Frozen):
-    """Priors on the first node (DESIGN: initial position, a loose heading, S ~ 1, B ~ 0)."""
+    """Priors on the first node: the initial position, a loose heading, a level body, S ~ 1, B ~ 0."""
 
-    position_sigma_m: float = Field(1.0, gt=0.0, description="Around the first GNSS fix, m.")
+    position_sigma_m: float = Field(
+        1.0,
+        gt=0.0,
+        description="Around the first GNSS fix, m. Nothing else observes the absolute position, so this "
+        "only weights the gauge; a loose value next to the tight motion factors would make Cholesky "
+        "report the window indeterminate.",
+    )
     heading_sigma_deg: float = Field(10.0, gt=0.0, description="Around the initial heading guess.")
     roll_pitch_sigma_deg: float = Field(2.0, gt=0.0, description="Around a level body.")
     scale_sigma: float = Field(0.05, gt=0.0, description="Wheel scale around 1.")
@@ -118,7 +132,13 @@ class CameraConfig(_Frozen):
     """Landmarks: projection factors on keyframe poses, their initialisation and culling."""
 
     enabled: bool = Field(True, description="Use the camera (False gives the joint graph without VO).")
-    pixel_sigma_px: float = Field(1.0, gt=0.0, description="Reprojection noise, pixels.")
+    pixel_sigma_px: float = Field(
+        2.0,
+        gt=0.0,
+        description="Reprojection noise, pixels. The tracker's errors are near 0.3 px but correlated along "
+        "a track, so the independent-noise model is inflated (2 px measured better than 1 px on simulated "
+        "drives).",
+    )
     huber_k: float = Field(1.345, gt=0.0, description="Huber threshold on the whitened reprojection error.")
     min_observations: int = Field(
         3, ge=2, description="Keyframes that must see a track before it becomes a landmark."
@@ -137,12 +157,13 @@ class CameraConfig(_Frozen):
     )
     min_depth_m: float = Field(1.0, gt=0.0, description="Landmarks closer to a camera are culled, m.")
     max_depth_m: float = Field(200.0, gt=0.0, description="Landmarks further away are culled, m.")
-    landmark_prior_sigma_m: float = Field(
-        10.0,
+    range_prior_ratio: float = Field(
+        0.5,
         gt=0.0,
-        description="A weak prior around each landmark's triangulated position: a landmark seen with "
-        "little parallax is barely observed along its ray, and the prior keeps that direction from "
-        "making the smoother's Cholesky factorisation indeterminate.",
+        description="A weak prior on each landmark's range from the keyframe that created it, with this "
+        "sigma relative to the range: a landmark seen with little parallax is barely observed along its "
+        "ray, and the prior keeps that direction from making the smoother's Cholesky factorisation "
+        "indeterminate. Being relative to a pose it anchors nothing in the world frame.",
     )
     max_landmarks_per_keyframe: int = Field(
         120, ge=1, description="New landmarks per keyframe at most (the best observed tracks first)."
@@ -174,13 +195,21 @@ class SmootherConfig(_Frozen):
     relinearize_drift_mps: float = Field(
         0.05, gt=0.0, description="... a clock drift that moved more (the robust weights depend on it)."
     )
-    relinearize_landmark_m: float = Field(0.05, gt=0.0, description="... a landmark that moved more.")
-    relinearize_skip: int = Field(1, ge=1, description="iSAM2 checks relinearisation every this many updates.")
+    relinearize_landmark_m: float = Field(
+        0.5,
+        gt=0.0,
+        description="... a landmark that moved more (the projection factors of a landmark tens of "
+        "metres away barely change with it).",
+    )
+    relinearize_skip: int = Field(
+        1, ge=1, description="iSAM2 checks relinearisation every this many updates."
+    )
     factorization: Literal["QR", "CHOLESKY"] = Field(
-        "QR",
-        description="iSAM2's dense factorisation of each clique. QR works on the whitened Jacobians, so "
-        "it tolerates the spread between tight motion factors and loose priors that Cholesky (which "
-        "squares the condition number) reports as an indeterminate system.",
+        "CHOLESKY",
+        description="iSAM2's dense factorisation of each clique. Cholesky is several times faster with "
+        "landmarks; it squares the condition number, and where it reports an indeterminate system the "
+        "smoother is rebuilt from its current window with QR (which works on the whitened Jacobians) "
+        "and goes on with QR (counted in n_factorization_fallbacks).",
     )
 
 
@@ -188,7 +217,9 @@ class BatchConfig(_Frozen):
     """The offline Levenberg-Marquardt over the whole drive."""
 
     max_iterations: int = Field(30, ge=1, description="Outer iterations at most.")
-    relative_tolerance: float = Field(1e-6, gt=0.0, description="Stop when the cost falls by less, relatively.")
+    relative_tolerance: float = Field(
+        1e-6, gt=0.0, description="Stop when the cost falls by less, relatively."
+    )
     absolute_tolerance: float = Field(1e-6, ge=0.0, description="... or by less than this.")
     lambda_initial: float = Field(1e-5, gt=0.0, description="Initial damping.")
     lambda_factor: float = Field(10.0, gt=1.0, description="Damping is multiplied / divided by this.")

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dr_fg.errors import DataError
+from dr_fg.io.containers import Drive
 from dr_fg.products import GnssProducts
 from dr_fg.staged.dead_reckoning import gyro_heading_at
 from dr_fg.vo.pipeline import FrameSource, wheel_distance_at
@@ -38,6 +39,19 @@ class JointInputs:
     lever_arm_body_m: np.ndarray
     p0_enu_m: np.ndarray
     camera: FrameSource | None = None
+
+    @classmethod
+    def from_drive(cls, drive: Drive, gnss: GnssProducts, *, p0_enu_m, camera: bool = True) -> JointInputs:
+        """The measurements of a loaded drive (its camera only when ``camera`` and present)."""
+        return cls(
+            gnss=gnss,
+            can_t_s=drive.can.t_s,
+            wheel_speed_mps=drive.can.wheel_speed_mps,
+            yaw_rate_radps=drive.can.yaw_rate_radps,
+            lever_arm_body_m=np.asarray(drive.antenna_lever_arm_m, dtype=float),
+            p0_enu_m=np.asarray(p0_enu_m, dtype=float),
+            camera=drive.camera if camera else None,
+        )
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,10 @@ between ``min_depth_m`` and ``max_depth_m`` in front of every observing camera a
 ``max_reprojection_px`` in each; otherwise it is culled. A landmark's later observations are added while
 it reprojects within ``gate_reprojection_px`` at the keyframe's predicted pose. Observations are
 ``GenericProjectionFactorCal3_S2`` factors (C++, so they cost no Python call in the optimiser) with
-``body_P_sensor = T_body_camera`` and Huber pixel noise. A landmark's timestamp is its newest
-observation, so the fixed lag marginalises it once no keyframe in the window sees it.
+``body_P_sensor = T_body_camera`` and Huber pixel noise, plus a weak range prior from the keyframe
+that created the landmark. A landmark's timestamp is its newest observation, so the fixed lag
+marginalises it once no keyframe in the window sees it; while it lives on, its observations from
+keyframes that leave the window are dropped (:meth:`Landmarks.before_update`).
 """
 
 from __future__ import annotations
@@ -76,10 +78,12 @@ class Landmarks:
             gtsam.noiseModel.mEstimator.Huber.Create(config.huber_k),
             gtsam.noiseModel.Isotropic.Sigma(2, config.pixel_sigma_px),
         )
-        self._prior = gtsam.noiseModel.Isotropic.Sigma(3, config.landmark_prior_sigma_m)
         self._tracks: dict[int, _Track] = {}
         self._live: dict[int, float] = {}  # track id -> newest observation time, s
-        self._slots: dict[int, list[tuple[float, int]]] = {}  # track id -> (time, smoother slot)
+        # track id -> (observation time, smoother slot, index in the recorded graph)
+        self._slots: dict[int, list[tuple[float, int, int]]] = {}
+        self._record_of: dict[int, dict[float, int]] = {}  # track id -> time -> record index
+        self.dropped_records: list[int] = []  # recorded observations dropped at marginalisation
         self._culled: set[int] = set()  # culled, or marginalised: never a landmark again
         self._cutoff = -np.inf
         self.stats = LandmarkCounts()
@@ -98,7 +102,9 @@ class Landmarks:
 
     # ------------------------------------------------------------- keyframes
 
-    def on_keyframe(self, k: int, t_s: float, ft: FrameTracks, state: NodeState, host: OnlineSmoother) -> None:
+    def on_keyframe(
+        self, k: int, t_s: float, ft: FrameTracks, state: NodeState, host: OnlineSmoother
+    ) -> None:
         """Add keyframe node ``k`` (predicted ``state``) observing the inlier tracks of ``ft``."""
         cfg = self.config
         ids = ft.ids[ft.inlier]
@@ -176,7 +182,7 @@ class Landmarks:
             self._culled.add(tid)
             del self._tracks[tid]
             self.stats.n_culled_landmarks += 1
-        accepted = [n for n in np.flatnonzero(good).tolist()]
+        accepted = np.flatnonzero(good).tolist()
         # Best observed tracks first; the rest wait (they are retried at the next keyframe).
         accepted.sort(key=lambda n: -len(tracks[idx[n]].nodes))
         self.stats.capped += max(0, len(accepted) - cfg.max_landmarks_per_keyframe)
@@ -184,11 +190,20 @@ class Landmarks:
             tid = ready[idx[n]]
             tr = self._tracks.pop(tid)
             host.add_value(L(tid), P[n], tr.t_s[-1])
-            host.add_factor(gtsam.PriorFactorPoint3(L(tid), P[n], self._prior))
+            self._range_prior(host, k, state, tid, P[n])
             self._live[tid] = tr.t_s[-1]
             self.stats.n_landmarks += 1
             for node, p, t in zip(tr.nodes, tr.px, tr.t_s, strict=True):
                 self._observe(host, node, tid, p, t)
+
+    def _range_prior(self, host: OnlineSmoother, k: int, state: NodeState, tid: int, P: np.ndarray) -> None:
+        """The weak range prior of a new landmark from keyframe k (bearing unconstrained). It is never
+        dropped, so a landmark that keeps one observation stays determinate."""
+        p_body = state.R_enu_body.T @ (P - state.p_enu_m)
+        r = float(np.linalg.norm(p_body))
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([1.0, 1.0, self.config.range_prior_ratio * r]))
+        factor = gtsam.BearingRangeFactor3D(X(k), L(tid), gtsam.Unit3(p_body), r, noise)
+        host.add_factor(factor)
 
     def _observe(self, host: OnlineSmoother, node: int, tid: int, px: np.ndarray, t_s: float) -> None:
         factor = gtsam.GenericProjectionFactorCal3_S2(
@@ -199,10 +214,25 @@ class Landmarks:
         host.add_factor(factor, {L(tid): newest}, tag=(tid, t_s))
         self.stats.n_projection_factors += 1
 
-    def placed(self, tagged: list[tuple[tuple[int, float], int]]) -> None:
-        """The smoother's slots of the observations just added: ``((track id, time), slot)``."""
-        for (tid, t_s), slot in tagged:
-            self._slots.setdefault(tid, []).append((t_s, slot))
+    def reslot(self, factors: gtsam.NonlinearFactorGraph, node_t_s: list[float]) -> None:
+        """Re-read the slots of the live landmarks' observations from a rebuilt smoother's graph."""
+        self._slots = {}
+        for slot in range(factors.size()):
+            if not factors.exists(slot):
+                continue
+            f = factors.at(slot)
+            if isinstance(f, gtsam.GenericProjectionFactorCal3_S2):
+                kx, kl = f.keys()
+                tid = gtsam.Symbol(kl).index()
+                if tid in self._live:
+                    t = node_t_s[gtsam.Symbol(kx).index()]
+                    self._slots.setdefault(tid, []).append((t, slot, self._record_of[tid][t]))
+
+    def placed(self, tagged: list[tuple[tuple[int, float, int], int]]) -> None:
+        """The smoother's slots of the observations just added: ``((track id, time, record), slot)``."""
+        for (tid, t_s, record), slot in tagged:
+            self._slots.setdefault(tid, []).append((t_s, slot, record))
+            self._record_of.setdefault(tid, {})[t_s] = record
 
     # ---------------------------------------------------------------- update
 
@@ -214,20 +244,23 @@ class Landmarks:
         keyframes that leave (returned as smoother slots to remove): marginalising those keyframes with
         their observations would tie the landmark to the window in a prior fixed at today's estimate,
         and when the Doppler later turns the window's heading that stale prior drags the whole window
-        sideways. The batch keeps every observation.
+        sideways. The dropped observations are remembered in ``dropped_records`` (indices into the
+        smoother's recorded graph), and the batch leaves them out too.
         """
         gone = [tid for tid, t in self._live.items() if host.stamp(t) < cutoff]
         for tid in gone:
             host.values.insert(L(tid), point3=host.point_of(L(tid)))
             del self._live[tid]
             self._slots.pop(tid, None)
+            self._record_of.pop(tid, None)
             self._culled.add(tid)
         remove = []
         for tid, slots in self._slots.items():
-            old = [slot for t, slot in slots if host.stamp(t) < cutoff]
+            old = [(slot, record) for t, slot, record in slots if host.stamp(t) < cutoff]
             if old:
-                remove.extend(old)
-                self._slots[tid] = [(t, slot) for t, slot in slots if host.stamp(t) >= cutoff]
+                remove.extend(slot for slot, _ in old)
+                self.dropped_records.extend(record for _, record in old)
+                self._slots[tid] = [entry for entry in slots if host.stamp(entry[0]) >= cutoff]
         self.stats.n_dropped_observations += len(remove)
         self._cutoff = cutoff
         return remove

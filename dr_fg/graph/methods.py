@@ -34,16 +34,7 @@ ARRAYS_KEY = "graph:arrays"
 
 def joint_inputs(ctx: RunContext, *, camera: bool) -> JointInputs:
     """What the joint graph reads from a run context (the camera only when asked and present)."""
-    d = ctx.drive
-    return JointInputs(
-        gnss=ctx.gnss,
-        can_t_s=d.can.t_s,
-        wheel_speed_mps=d.can.wheel_speed_mps,
-        yaw_rate_radps=d.can.yaw_rate_radps,
-        lever_arm_body_m=np.asarray(d.antenna_lever_arm_m, dtype=float),
-        p0_enu_m=ctx.initial_position_enu_m(),
-        camera=d.camera if camera else None,
-    )
+    return JointInputs.from_drive(ctx.drive, ctx.gnss, p0_enu_m=ctx.initial_position_enu_m(), camera=camera)
 
 
 def _online(ctx: RunContext, use_camera: bool) -> tuple[OnlineResult, float]:
@@ -53,7 +44,8 @@ def _online(ctx: RunContext, use_camera: bool) -> tuple[OnlineResult, float]:
     if key not in ctx._cache:
         report = None if ctx.progress is None else (lambda i, n: ctx.progress("joint graph", i, n))
         t0 = time.perf_counter()
-        res = OnlineSmoother(joint_inputs(ctx, camera=cam), cfg).run(progress=report)
+        smoother = OnlineSmoother(joint_inputs(ctx, camera=cam), cfg, ctx.config.vo.frontend)
+        res = smoother.run(progress=report)
         ctx._cache[key] = (res, time.perf_counter() - t0)
     return ctx._cache[key]
 
@@ -75,8 +67,7 @@ def _diagnostics(res: OnlineResult, wall_s: float) -> dict:
 
 
 def _finish(ctx: RunContext, name: str, res: OnlineResult, series: NodeSeries, diagnostics: dict, extra=None):
-    threshold = ctx.config.graph.doppler.rejection_weight
-    rejected = rejected_measurements(res.doppler, series, ctx.gnss.prr_mps.shape, threshold)
+    rejected = rejected_measurements(res.doppler, series, ctx.gnss.prr_mps.shape, res.rejection_weight)
     diagnostics["n_doppler_rejected"] = int(rejected.sum())
     states = series.arrays()
     if extra:
@@ -107,10 +98,12 @@ def method_joint_novo(ctx: RunContext) -> MethodResult:
 
 
 def method_joint_batch(ctx: RunContext) -> MethodResult:
-    """``joint-batch``: Levenberg-Marquardt over the whole drive, started from the online states."""
+    """``joint-batch``: Levenberg-Marquardt over the whole drive, started from the online states, on the
+    factors the online smoother used (:meth:`~dr_fg.graph.online.OnlineResult.batch_graph`)."""
     res, wall_s = _online(ctx, True)
     t0 = time.perf_counter()
-    lm = levenberg_marquardt(res.graph, res.values, ctx.config.graph.batch)
+    graph = res.batch_graph()
+    lm = levenberg_marquardt(graph, res.values, ctx.config.graph.batch)
     batch_s = time.perf_counter() - t0
     series = NodeSeries.from_values(res.node_t_s, res.node_segment, lm.values)
     diagnostics = {
@@ -124,7 +117,8 @@ def method_joint_batch(ctx: RunContext) -> MethodResult:
         "lm_cost_final": lm.cost[-1],
         "lm_linearize_s": lm.linearize_s,
         "lm_solve_s": lm.solve_s,
-        "n_factors": int(res.graph.size()),
+        "n_factors": int(graph.size()),
+        "n_observations_left_out": int(res.dropped.size),
         "n_values": int(res.values.size()),
     }
     return _finish(ctx, "joint-batch", res, series, diagnostics)

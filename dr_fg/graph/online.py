@@ -23,6 +23,7 @@ smoothed estimate (``values``).
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field, replace
 
 import gtsam
@@ -35,6 +36,7 @@ from dr_fg.graph.doppler import DopplerRows, doppler_rows
 from dr_fg.graph.heading_init import HeadingInit, initial_heading
 from dr_fg.graph.inputs import CanIntegrals, JointInputs
 from dr_fg.graph.landmarks import Landmarks
+from dr_fg.vo.config import FrontEndConfig
 from dr_fg.vo.frontend import STATUS_FAILED, FrontEnd
 
 
@@ -62,8 +64,11 @@ class OnlineResult:
     update_s : (M,) wall time of each update (graph building, front end excluded, and iSAM2), s.
     frontend_s : total front-end time, s.
     graph : every factor added, for the batch. values : every state's smoothed estimate.
+    dropped : indices into ``graph`` of the landmark observations the smoother dropped when their
+        keyframe left the window (see :meth:`dr_fg.graph.landmarks.Landmarks.before_update`).
     doppler : the stacked Doppler factors with their epochs and satellite columns.
     heading_init : the initial heading guess.
+    rejection_weight : robust weight below which a Doppler measurement counts as rejected.
     counts : JSON-ready counts (epochs used / outside the CAN span / without satellites, landmarks ...).
     """
 
@@ -79,17 +84,38 @@ class OnlineResult:
     frontend_s: float
     graph: gtsam.NonlinearFactorGraph
     values: gtsam.Values
+    dropped: np.ndarray
     doppler: list[DopplerFactorRecord]
     heading_init: HeadingInit
+    rejection_weight: float
     counts: dict
+
+    def batch_graph(self) -> gtsam.NonlinearFactorGraph:
+        """The factors the smoother itself used: ``graph`` without the ``dropped`` observations.
+
+        The offline batch optimises this set. Measured on simulated Shinjuku drives, the batch over every
+        observation is erratic (better on one drive, three times worse on another: long tracks then tie
+        distant keyframes with the tracker's correlated errors), while the batch over the smoother's own
+        set is never worse than the smoother.
+        """
+        if self.dropped.size == 0:
+            return self.graph
+        keep = np.ones(self.graph.size(), dtype=bool)
+        keep[self.dropped] = False
+        out = gtsam.NonlinearFactorGraph()
+        for i in np.flatnonzero(keep).tolist():
+            out.push_back(self.graph.at(i))
+        return out
 
 
 def _frame_pairs(t_epoch: np.ndarray, t_frame: np.ndarray, tol_s: float) -> np.ndarray:
     """For each frame, the GNSS epoch within ``tol_s`` (-1 if none)."""
     if t_epoch.size == 0 or t_frame.size == 0:
         return np.full(t_frame.size, -1)
-    i = np.clip(np.searchsorted(t_epoch, t_frame), 1, t_epoch.size - 1) if t_epoch.size > 1 else np.zeros(
-        t_frame.size, int
+    i = (
+        np.clip(np.searchsorted(t_epoch, t_frame), 1, t_epoch.size - 1)
+        if t_epoch.size > 1
+        else np.zeros(t_frame.size, int)
     )
     before = np.clip(i - 1, 0, None)
     nearest = np.where(np.abs(t_epoch[before] - t_frame) <= np.abs(t_epoch[i] - t_frame), before, i)
@@ -97,19 +123,25 @@ def _frame_pairs(t_epoch: np.ndarray, t_frame: np.ndarray, tol_s: float) -> np.n
 
 
 class OnlineSmoother:
-    """The online joint smoother over one drive; :meth:`run` processes it and returns the result."""
+    """The online joint smoother over one drive; :meth:`run` processes it and returns the result.
 
-    def __init__(self, inputs: JointInputs, config: JointConfig | None = None) -> None:
+    Parameters
+    ----------
+    inputs : the drive's measurements.
+    config : the joint graph's settings; defaults when None.
+    frontend : settings of the visual front end (the run's VO front end); defaults when None.
+    """
+
+    def __init__(
+        self, inputs: JointInputs, config: JointConfig | None = None, frontend: FrontEndConfig | None = None
+    ) -> None:
         self.inputs = inputs
         self.config = config or JointConfig()
+        self.frontend_config = frontend
         self.rows = doppler_rows(inputs.gnss, self.config.doppler)
         self.builder = FactorBuilder(inputs, self.rows, self.config)
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(_thresholds(self.config.smoother))
-        params.relinearizeSkip = self.config.smoother.relinearize_skip
-        params.findUnusedFactorSlots = True
-        params.setFactorization(self.config.smoother.factorization)
-        self.smoother = gtsam.IncrementalFixedLagSmoother(self.config.smoother.lag_s, params)
+        self.smoother = _fixed_lag(self.config.smoother, self.config.smoother.factorization)
+        self.n_fallbacks = 0
         self.graph = gtsam.NonlinearFactorGraph()
         self.values = gtsam.Values()
         self.nodes = NodeLog()
@@ -119,11 +151,13 @@ class OnlineSmoother:
         self._new_values = gtsam.Values()
         self._new_stamps: dict[int, float] = {}
         self._new_tags: list = []  # per new factor: None, or a landmark observation's tag
-        self._queue: list[tuple[float, int]] = []  # (timestamp, node) not yet recorded, in time order
+        self._queue: deque[tuple[float, int]] = deque()  # (time, node) not yet recorded, in time order
         self._last: NodeState | None = None
         self._can_prev = (0.0, 0.0, 0.0)  # CAN integrals at the newest node
         self._segment_start = 0.0  # time of the newest segment's first node, s
         self._t0 = 0.0
+        self._hold_until_s = 0.0  # states before this stay until it (the heading initialisation window)
+        self._cutoff = -np.inf  # the smoother's marginalisation cutoff at the last update (timestamps)
         self.landmarks: Landmarks | None = None
 
     # ------------------------------------------------------------------ run
@@ -144,7 +178,7 @@ class OnlineSmoother:
             t_f_all = np.asarray(cam.t_s, dtype=float)
             frames = np.flatnonzero((t_f_all >= max(ct[0], t_e[0])) & (t_f_all <= ct[-1]))
             t_f = t_f_all[frames]
-            front = FrontEnd(cam.calibration, None)
+            front = FrontEnd(cam.calibration, self.frontend_config)
             self.landmarks = Landmarks(cam.calibration, cfg.camera)
         else:
             frames, t_f, front = np.zeros(0, int), np.zeros(0), None
@@ -152,6 +186,7 @@ class OnlineSmoother:
         can_e = CanIntegrals.at(inp, t_e)
         can_f = CanIntegrals.at(inp, t_f)
         self._t0 = float(t_e[0])
+        self._hold_until_s = self._t0
 
         init = initial_heading(
             t_e,
@@ -164,6 +199,7 @@ class OnlineSmoother:
             kernel_k=cfg.doppler.kernel_k,
             config=cfg.heading_init,
         )
+        self._hold_until_s = init.t_end_s
         c, s = np.cos(init.heading0_rad), np.sin(init.heading0_rad)
         first = NodeState(
             R_enu_body=np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]),
@@ -203,7 +239,11 @@ class OnlineSmoother:
             frame = pending_tracks[0] if pending_tracks is not None else -1
             k = self._add_node(float(t_e[e]), int(epochs[e]), frame, can_e, e, first)
             rec = self.builder.doppler(
-                k, self.nodes.segment[k], int(epochs[e]), float(can_e.wheel_speed_mps[e]), float(can_e.yaw_rate_radps[e])
+                k,
+                self.nodes.segment[k],
+                int(epochs[e]),
+                float(can_e.wheel_speed_mps[e]),
+                float(can_e.yaw_rate_radps[e]),
             )
             if rec is None:
                 n_no_sats += 1
@@ -232,6 +272,7 @@ class OnlineSmoother:
             "n_nodes": len(self.nodes.t_s),
             "n_keyframe_nodes": int(np.count_nonzero(np.asarray(self.nodes.frame) >= 0)),
             "n_frames": int(t_f.size),
+            "n_factorization_fallbacks": self.n_fallbacks,
         }
         if self.landmarks is not None:
             counts.update(self.landmarks.counts())
@@ -248,8 +289,10 @@ class OnlineSmoother:
             frontend_s=frontend_s,
             graph=self.graph,
             values=self.values,
+            dropped=np.asarray(self.landmarks.dropped_records if self.landmarks else [], dtype=int),
             doppler=self.doppler,
             heading_init=init,
+            rejection_weight=self.builder.rejection_weight,
             counts=counts,
         )
 
@@ -261,7 +304,7 @@ class OnlineSmoother:
         (:meth:`dr_fg.graph.landmarks.Landmarks.placed`), so that the factor can be removed later."""
         self._add(factor)
         if tag is not None:
-            self._new_tags[len(self._new_tags) - 1] = tag
+            self._new_tags[-1] = (*tag, self.graph.size() - 1)
         if stamps:
             self._new_stamps.update({key: self.stamp(t) for key, t in stamps.items()})
 
@@ -272,9 +315,12 @@ class OnlineSmoother:
 
     def stamp(self, t_s: float) -> float:
         """The smoother's timestamp of a state at ``t_s`` (absolute s): time since the first node, rounded
-        down to ``marginalize_every_s``, so that old states leave the window in batches."""
+        down to ``marginalize_every_s``, so that old states leave the window in batches. States of the
+        heading initialisation's window are stamped no earlier than its end minus the lag: they all stay
+        until that window has been processed (its headings are only settled by its later epochs)."""
         q = self.config.smoother.marginalize_every_s
-        return float(np.floor((t_s - self._t0) / q) * q)
+        t = max(t_s, self._hold_until_s - self.config.smoother.lag_s)
+        return float(np.floor((t - self._t0) / q) * q)
 
     def pose_of(self, k: int) -> np.ndarray:
         """Current estimate (4, 4) ``T_enu_body`` of node ``k`` (pending or in the smoother)."""
@@ -294,7 +340,9 @@ class OnlineSmoother:
         self._new_tags.append(None)
         self.graph.push_back(factor)
 
-    def _add_node(self, t_s: float, epoch: int, frame: int, can: CanIntegrals, i: int, first: NodeState) -> int:
+    def _add_node(
+        self, t_s: float, epoch: int, frame: int, can: CanIntegrals, i: int, first: NodeState
+    ) -> int:
         """Append a node at ``t_s`` with its motion factors (or priors for the first); returns its index."""
         k = len(self.nodes.t_s)
         m = int((t_s - self._t0) // self.config.motion.segment_s)
@@ -332,24 +380,49 @@ class OnlineSmoother:
     def _update(self, epoch: int) -> None:
         """Record what this update marginalises, run iSAM2, refresh the newest state."""
         cutoff = self.stamp(self.nodes.t_s[-1]) - self.config.smoother.lag_s
-        while self._queue and self.stamp(self._queue[0][0]) < cutoff:
-            _, k = self._queue.pop(0)
-            if k not in self._smoothed:
-                self._record(k)
-        remove = self.landmarks.before_update(cutoff, self) if self.landmarks is not None else []
+        remove = []
+        if cutoff != self._cutoff:  # this update marginalises a batch
+            self._cutoff = cutoff
+            while self._queue and self.stamp(self._queue[0][0]) < cutoff:
+                _, k = self._queue.popleft()
+                if k not in self._smoothed:
+                    self._record(k)
+            if self.landmarks is not None:
+                remove = self.landmarks.before_update(cutoff, self)
         try:
             self.smoother.update(self._new_factors, self._new_values, self._new_stamps, remove)
         except RuntimeError as err:
-            raise EstimationError(f"iSAM2 update failed at GNSS epoch {epoch}: {err}") from None
-        if self.landmarks is not None:
-            slots = self.smoother.getISAM2Result().getNewFactorsIndices()
-            self.landmarks.placed([(t, int(i)) for t, i in zip(self._new_tags, slots, strict=True) if t is not None])
+            if self.n_fallbacks:
+                raise EstimationError(f"iSAM2 update failed at GNSS epoch {epoch}: {err}") from None
+            self._rebuild_with_qr()
+        else:
+            if self.landmarks is not None:
+                slots = self.smoother.getISAM2Result().getNewFactorsIndices()
+                tagged = [(t, int(i)) for t, i in zip(self._new_tags, slots, strict=True) if t is not None]
+                self.landmarks.placed(tagged)
         self._new_factors = gtsam.NonlinearFactorGraph()
         self._new_values = gtsam.Values()
         self._new_stamps = {}
         self._new_tags = []
         k = len(self.nodes.t_s) - 1
         self._last = self._estimate(k)
+
+    def _rebuild_with_qr(self) -> None:
+        """After Cholesky found the window indeterminate: the same window (its factors including the
+        marginals and this update's additions, linearisation point and timestamps) in a new smoother
+        that factorises by QR. Factor slots change, so the landmarks re-read theirs."""
+        old = self.smoother
+        factors, theta = old.getFactors(), old.getLinearizationPoint()
+        stamps = dict(old.timestamps())
+        self.n_fallbacks += 1
+        self.smoother = _fixed_lag(self.config.smoother, "QR")
+        graph = gtsam.NonlinearFactorGraph()
+        for i in range(factors.size()):
+            if factors.exists(i):
+                graph.push_back(factors.at(i))
+        self.smoother.update(graph, theta, stamps)
+        if self.landmarks is not None:
+            self.landmarks.reslot(self.smoother.getFactors(), self.nodes.t_s)
 
     def _estimate(self, k: int) -> NodeState:
         """Node ``k``'s current estimate, from the pending states or from the smoother."""
@@ -385,9 +458,21 @@ class OnlineSmoother:
             self.landmarks.before_update(np.inf, self)
 
 
+def _fixed_lag(cfg: SmootherConfig, factorization: str) -> gtsam.IncrementalFixedLagSmoother:
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(_thresholds(cfg))
+    params.relinearizeSkip = cfg.relinearize_skip
+    # Slots are never reused, so a slot remembered for a landmark observation stays that factor's
+    # (with reuse, removing remembered slots crashed the smoother on a simulated drive).
+    params.findUnusedFactorSlots = False
+    params.setFactorization(factorization)
+    return gtsam.IncrementalFixedLagSmoother(cfg.lag_s, params)
+
+
 def _thresholds(cfg: SmootherConfig) -> gtsam.ISAM2ThresholdMap:
-    """Relinearisation thresholds per state type; the bias and the drift slope enter every factor
-    linearly, so they never need it."""
+    """Relinearisation thresholds per state type. The bias and the drift slope enter every factor
+    linearly, so they never need it: their bound is finite but far above any step (an infinite bound
+    makes iSAM2 relinearise every variable at every update)."""
     out = gtsam.ISAM2ThresholdMap()
     rot, pos = cfg.relinearize_rotation_rad, cfg.relinearize_position_m
     for symbol, limit in (
@@ -404,4 +489,6 @@ def _thresholds(cfg: SmootherConfig) -> gtsam.ISAM2ThresholdMap:
 
 def _rows_at(rows: DopplerRows, epochs: np.ndarray) -> DopplerRows:
     """The Doppler rows of a subset of epochs."""
-    return replace(rows, usable=rows.usable[epochs], sigma_mps=rows.sigma_mps[epochs], y_mps=rows.y_mps[epochs])
+    return replace(
+        rows, usable=rows.usable[epochs], sigma_mps=rows.sigma_mps[epochs], y_mps=rows.y_mps[epochs]
+    )

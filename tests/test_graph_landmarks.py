@@ -1,0 +1,149 @@
+"""Landmark initialisation and culling on exact synthetic keyframes (no images)."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+
+from dr_fg.graph.builder import NodeState
+from dr_fg.graph.config import CameraConfig
+from dr_fg.graph.landmarks import Landmarks
+from dr_fg.io.containers import CameraCalibration
+from dr_fg.vo import geometry
+from dr_fg.vo.frontend import FrameTracks
+
+CAL = CameraCalibration(
+    width=640,
+    height=480,
+    fx=686.0,
+    fy=686.0,
+    cx=320.0,
+    cy=240.0,
+    distortion=np.zeros(5),
+    T_body_camera=np.array(
+        [[0.0, 0.0, 1.0, 1.8], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 1.3], [0, 0, 0, 1.0]]
+    ),
+)
+OUTLIER = 999  # a track that slides over the image: no 3-D point explains it
+
+
+class Host:
+    """The part of the online smoother the landmarks use, recording what they add."""
+
+    def __init__(self, poses: dict[int, np.ndarray]) -> None:
+        self.poses = poses
+        self.values = gtsam.Values()
+        self.points: dict[int, np.ndarray] = {}
+        self.factors: list = []
+        self.tags: list = []  # (tag with the record index, slot) as the smoother would place them
+
+    def stamp(self, t_s: float) -> float:
+        return t_s
+
+    def pose_of(self, k: int) -> np.ndarray:
+        return self.poses[k]
+
+    def point_of(self, key: int) -> np.ndarray:
+        return self.points[key]
+
+    def add_value(self, key: int, value, t_s: float) -> None:
+        self.points[key] = np.asarray(value, dtype=float)
+
+    def add_factor(self, factor, stamps=None, tag=None) -> None:
+        self.factors.append(factor)
+        if tag is not None:
+            record = len(self.factors) - 1
+            self.tags.append(((*tag, record), 1000 + record))
+
+
+def pose(x: float, yaw: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = gtsam.Rot3.Yaw(yaw).matrix()
+    T[:3, 3] = [x * np.cos(yaw), x * np.sin(yaw), 0.0]
+    return T
+
+
+def scene(seed: int = 3, n: int = 60) -> np.ndarray:
+    """Points on two facades 8 m either side of a street heading along yaw = 0.3 rad."""
+    rng = np.random.default_rng(seed)
+    along, up = rng.uniform(15.0, 45.0, n), rng.uniform(0.5, 12.0, n)
+    side = np.where(np.arange(n) % 2 == 0, 8.0, -8.0)
+    c, s = np.cos(0.3), np.sin(0.3)
+    return np.column_stack([along * c - side * s, along * s + side * c, up])
+
+
+def tracks(t: float, T_world_body: np.ndarray, points: np.ndarray, outlier_px) -> FrameTracks:
+    T_cw = geometry.invert((T_world_body @ CAL.T_body_camera)[None])
+    px = geometry.project(CAL.K, geometry.to_camera(np.repeat(T_cw, len(points), 0), points))
+    ids = np.arange(len(points))
+    inside = (px[:, 0] > 0) & (px[:, 0] < CAL.width) & (px[:, 1] > 0) & (px[:, 1] < CAL.height)
+    ids, px = np.append(ids[inside], OUTLIER), np.vstack([px[inside], outlier_px])
+    return FrameTracks(t, ids, px, px.copy(), np.ones(len(ids), bool), True, "ok", 20.0)
+
+
+def run(config: CameraConfig, n_keyframes: int = 5, step_m: float = 2.0):
+    points = scene()
+    poses = {k: pose(step_m * k, 0.3) for k in range(n_keyframes)}
+    host = Host(poses)
+    marks = Landmarks(CAL, config)
+    for k in range(n_keyframes):
+        state = NodeState(poses[k][:3, :3], poses[k][:3, 3], 0.0, 1.0, 0.0, 0.0)
+        marks.on_keyframe(
+            k, float(k), tracks(float(k), poses[k], points, [100.0 + 40.0 * k, 200.0]), state, host
+        )
+    return points, host, marks
+
+
+def test_landmarks_triangulated_at_the_true_points():
+    points, host, marks = run(CameraConfig())
+    assert marks.stats.n_landmarks >= 30  # of 60 points, some leave the view or lack parallax
+    for key, p in host.points.items():
+        np.testing.assert_allclose(p, points[gtsam.Symbol(key).index()], atol=1e-6)
+    # Every landmark has one projection factor per keyframe that saw it and a range prior.
+    projections = [f for f in host.factors if isinstance(f, gtsam.GenericProjectionFactorCal3_S2)]
+    ranges = [f for f in host.factors if isinstance(f, gtsam.BearingRangeFactor3D)]
+    assert len(ranges) == marks.stats.n_landmarks
+    assert len(projections) == marks.stats.n_projection_factors
+    values = gtsam.Values()
+    for k, T in host.poses.items():
+        values.insert(X(k), gtsam.Pose3(T))
+    for key, p in host.points.items():
+        values.insert(key, point3=p)
+    errors = [np.linalg.norm(f.unwhitenedError(values)) for f in projections]
+    assert max(errors) < 1e-6
+
+
+def test_sliding_track_is_culled_and_never_a_landmark():
+    _, host, marks = run(CameraConfig())
+    assert L(OUTLIER) not in host.points
+    assert marks.stats.n_culled_landmarks >= 1
+
+
+def test_too_little_parallax_waits():
+    """Keyframes 5 cm apart see every point under less than the minimum ray angle: no landmark yet."""
+    _, host, marks = run(CameraConfig(), step_m=0.05)
+    assert marks.stats.n_landmarks == 0
+    assert not host.points
+
+
+def test_cap_per_keyframe():
+    _, _, marks = run(CameraConfig(max_landmarks_per_keyframe=5))
+    assert marks.stats.n_landmarks <= 5 * 3  # keyframes 2, 3 and 4 can create landmarks
+    assert marks.stats.capped > 0
+
+
+def test_marginalisation_drops_old_observations_of_live_landmarks():
+    """Keyframes 0 and 1 leave: live landmarks lose their observations there (returned as slots to
+    remove, remembered as records the batch leaves out); nothing else is touched."""
+    _, host, marks = run(CameraConfig())
+    marks.placed(host.tags)
+    remove = marks.before_update(2.0, host)
+    old = [(tag, slot) for tag, slot in host.tags if tag[1] < 2.0]
+    assert sorted(remove) == sorted(slot for _, slot in old)
+    assert sorted(marks.dropped_records) == sorted(tag[2] for tag, _ in old)
+    assert all(isinstance(host.factors[tag[2]], gtsam.GenericProjectionFactorCal3_S2) for tag, _ in old)
+    assert not host.values.size()  # every landmark is still observed by keyframes 2 to 4
+    # At the end of the drive every landmark leaves, its estimate recorded.
+    assert marks.before_update(np.inf, host) == []
+    assert host.values.size() == marks.stats.n_landmarks
