@@ -47,6 +47,14 @@ class RunConfig(BaseModel):
         description="Start position: the first single-point GNSS fix ('gnss') or the dataset origin.",
     )
     elevation_mask_deg: float = Field(10.0, ge=0.0, lt=90.0, description="For the visible-satellite count.")
+    calibration_start: str = Field(
+        "first-estimate",
+        pattern="^(first-estimate|prior)$",
+        description="Wheel scale and gyro bias before their first online estimate: that first estimate "
+        "('first-estimate', for logs processed after the drive) or the prior scale 1 and bias 0 "
+        "('prior', strictly causal). In a canyon the first accepted conventional fix can come tens of "
+        "seconds into the drive, and a 3 % scale error over that stretch is metres.",
+    )
     velocity: DopplerVelocityConfig = DopplerVelocityConfig()
     wheel_scale: WheelScaleConfig = WheelScaleConfig()
     gyro_bias: GyroBiasConfig = GyroBiasConfig()
@@ -148,8 +156,8 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     """Online wheel-scale and gyro-bias fits against the conventional Doppler speed and heading
     (paper 3.3, 3.4), evaluated at the CAN times. Only fixes that pass the conventional acceptance
     (redundancy, vertical speed, heading sigma) are references; the gyro bias also takes the stops
-    (zero wheel speed). Where the references do not suffice, the scale stays 1 and the bias 0, and the
-    diagnostics say so."""
+    (zero wheel speed). Before the first estimate, ``config.calibration_start`` applies. Where the
+    references do not suffice, the scale stays 1 and the bias 0, and the diagnostics say so."""
     v, can = gnss.velocity, drive.can
     quality = staged.velocity_quality(v, gnss.R_ecef_enu)
     use = staged.conventional_fixes(
@@ -164,7 +172,7 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     }
     try:
         scale_fit = fit_wheel_scale(can.t_s, can.wheel_speed_mps, v.t_gps_s, speed, config=config.wheel_scale)
-        scale = scale_fit.scale_at(can.t_s)
+        scale = scale_fit.scale_at(can.t_s, _start_value(config, scale_fit.scale_online, 1.0))
         diagnostics["wheel_scale"] = float(scale_fit.scale)
         diagnostics["wheel_scale_samples"] = scale_fit.n_used
         diagnostics["wheel_scale_rejected"] = scale_fit.n_rejected
@@ -181,7 +189,7 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
             wheel_speed_mps=can.wheel_speed_mps,
             config=config.gyro_bias,
         )
-        bias = bias_fit.bias_at(can.t_s)
+        bias = bias_fit.bias_at(can.t_s, _start_value(config, bias_fit.bias_online, 0.0))
         diagnostics["gyro_bias_radps"] = float(bias_fit.bias_radps)
         diagnostics["gyro_bias_sigma_radps"] = float(bias_fit.sigma_radps)
         diagnostics["gyro_bias_samples"] = bias_fit.n_used
@@ -191,6 +199,14 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
         bias = np.zeros_like(can.t_s)
         diagnostics["gyro_bias_radps"] = f"not calibrated: {err}"
     return Calibration(scale, bias, diagnostics)
+
+
+def _start_value(config: RunConfig, online: np.ndarray, prior: float) -> float:
+    """The calibration value before the first online estimate (``RunConfig.calibration_start``)."""
+    known = np.flatnonzero(np.isfinite(online))
+    if config.calibration_start == "prior" or known.size == 0:
+        return prior
+    return float(online[known[0]])
 
 
 def run_tc_heading(ctx: RunContext) -> TcHeadingResult:

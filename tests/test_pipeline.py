@@ -68,3 +68,24 @@ def test_unknown_method_and_missing_camera_are_config_errors(open_sky, tmp_path)
         RunConfig.build(methods=("vo", "kalman"))
     with pytest.raises(ConfigError, match="camera"):
         Pipeline(open_sky, RunConfig.build(methods=("vo",))).run(tmp_path)
+
+
+def test_calibration_before_its_first_estimate(open_sky):
+    """'first-estimate' holds the first online wheel scale and gyro bias back to the drive's start;
+    'prior' keeps scale 1 and bias 0 there. After the first estimate both agree."""
+    from dr_fg.pipeline import calibrate
+    from dr_fg.products import gnss_products
+
+    drive = load_drive(open_sky)
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    held = calibrate(drive, gnss, RunConfig())
+    causal = calibrate(drive, gnss, RunConfig(calibration_start="prior"))
+    changed = np.flatnonzero(causal.wheel_scale != 1.0)
+    assert changed.size and changed[0] > 0
+    first = changed[0]
+    assert np.all(causal.wheel_scale[:first] == 1.0)
+    np.testing.assert_array_equal(held.wheel_scale[:first], causal.wheel_scale[first])
+    np.testing.assert_array_equal(held.wheel_scale[first:], causal.wheel_scale[first:])
+    b = np.flatnonzero(causal.gyro_bias_radps != 0.0)[0]
+    np.testing.assert_array_equal(held.gyro_bias_radps[:b], causal.gyro_bias_radps[b])
+    np.testing.assert_array_equal(held.gyro_bias_radps[b:], causal.gyro_bias_radps[b:])

@@ -111,7 +111,33 @@ def test_blocks_without_accepted_heading_carry_the_last_offset():
     assert correct_heading(vo, outside).n_fixes_outside == 2
 
 
+def test_headings_are_weighted_by_their_sigma():
+    """Per 2 s block, 10 of 40 headings 3 deg off with sigma 0.6 deg, the rest true with sigma 0.15 deg:
+    the block offset is the inverse-variance circular mean, and equal weights follow the biased ones."""
+    vo = aligned_vo(0.0)
+    fixes = true_fixes()
+    biased = (np.arange(T_GNSS.size) % 40) < 10
+    heading = wrap_angle(fixes.heading_rad + np.where(biased, np.radians(3.0), 0.0))
+    sigma = np.where(biased, np.radians(0.6), np.radians(0.15))
+    weighted = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted, sigma))
+    plain = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted))
+    w_bad, w_good = 10 / 0.6**2, 30 / 0.15**2
+    expected = np.arctan2(w_bad * np.sin(np.radians(3.0)), w_bad * np.cos(np.radians(3.0)) + w_good)
+    full = weighted.n_fixes == 40  # the last block misses its last heading (past the VO's end)
+    assert full.sum() == full.size - 1
+    # 2e-5 rad: the VO yaw is interpolated linearly between its 15 Hz poses at the fix times
+    assert np.allclose(weighted.offset_rad[full], expected, atol=2e-5)
+    assert np.degrees(np.abs(weighted.offset_rad)).max() < 0.2
+    assert np.degrees(np.abs(plain.offset_rad)).min() > 0.7
+    # a heading whose sigma is not finite is not usable
+    sigma[5] = np.nan
+    assert not HeadingFixes(T_GNSS, heading, fixes.accepted, sigma).usable()[5]
+
+
 def test_mismatched_fixes_raise():
     vo = aligned_vo(0.0)
     with pytest.raises(DataError, match="accepted"):
         correct_heading(vo, HeadingFixes(T_GNSS, np.zeros(T_GNSS.size), np.ones(3, bool)))
+    with pytest.raises(DataError, match="sigma_rad"):
+        n = T_GNSS.size
+        correct_heading(vo, HeadingFixes(T_GNSS, np.zeros(n), np.ones(n, bool), np.ones(3)))

@@ -120,6 +120,23 @@ def test_initial_yaw_comes_from_the_first_accepted_heading(drive, staged):
         initial_yaw_rad(drive["vo"], empty)
 
 
+def test_initial_yaw_outvotes_a_faulty_first_heading(drive):
+    """The first 0.4 s of accepted headings 3 deg off (a window solved right after an outage), the rest
+    true: the start yaw follows the majority of the first seconds, not the first heading."""
+    true_traj, vo_traj = drive["true_traj"], drive["vo"]
+    t = T0_GPS_S + np.arange(2.0, 8.0, 0.1)
+    heading = true_traj.yaw_at(t) + np.where(t < T0_GPS_S + 2.35, np.radians(3.0), 0.0)
+    fixes = HeadingFixes(t, wrap_angle(heading), np.ones(t.size, dtype=bool))
+    clean = HeadingFixes(t, wrap_angle(true_traj.yaw_at(t)), fixes.accepted)
+    yaw0, yaw0_clean = initial_yaw_rad(vo_traj, fixes), initial_yaw_rad(vo_traj, clean)
+    truth0 = true_traj.yaw_at(np.array([vo_traj.t_s[0]]))[0]
+    # the VO's yaw drift (0.08 deg/s) over the first seconds is all that separates the clean start
+    assert abs(np.degrees(wrap_angle(yaw0_clean - truth0))) < 0.5
+    assert abs(np.degrees(wrap_angle(yaw0 - yaw0_clean))) < 0.1
+    first_only = initial_yaw_rad(vo_traj, fixes, window_s=0.0)
+    assert abs(np.degrees(wrap_angle(first_only - yaw0_clean))) > 2.8
+
+
 def test_methods_rank_as_in_the_paper(drive, staged):
     runs = staged["runs"]
     assert tuple(runs) == METHOD_NAMES and all(r.name == n for n, r in runs.items())

@@ -118,11 +118,13 @@ def conventional_fixes(
 
     Returns
     -------
-    HeadingFixes, accepted where every test of the module text passes.
+    HeadingFixes, accepted where every test of the module text passes, with the heading sigmas of
+    ``quality`` (equal weights without it).
     """
     fails = _failures(speed_mps, valid, config or ConventionalHeadingConfig(), quality)
     ok = ~np.logical_or.reduce(list(fails.values()))
-    return HeadingFixes(np.asarray(t_gps_s, dtype=float), np.asarray(heading_rad, dtype=float), ok)
+    sigma = None if quality is None else quality.heading_sigma_rad
+    return HeadingFixes(np.asarray(t_gps_s, dtype=float), np.asarray(heading_rad, dtype=float), ok, sigma)
 
 
 def rejection_counts(

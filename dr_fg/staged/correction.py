@@ -6,7 +6,10 @@ of ``window_s`` seconds. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` a
 
 1. ``delta_j`` is the circular mean of ``wrap(phi_t - theta_t)`` over the accepted absolute headings
    ``phi_t`` whose times fall inside the block, with ``theta_t`` the *uncorrected* relative yaw
-   interpolated at ``t``. A block without an accepted heading keeps the previous block's ``delta``
+   interpolated at ``t``. Where the headings carry a sigma the mean is weighted by ``1 / sigma^2``: a
+   TC window left with three satellites after its exclusions has a sigma several times that of the
+   windows around it, and is then typically the one a reflected signal biased. A block without an
+   accepted heading keeps the previous block's ``delta``
    (``initial_offset_rad`` before the first one). The sign makes the corrected yaw agree with ``phi``.
 2. Attitudes get the yaw added on the left, ``R~_k = Rz(delta_j) R_k`` (pitch and roll unchanged).
 3. Positions are rotated about the anchor: ``x~_k = Rz(delta_j) (x_k - x_a) + x~_a``, i.e. the paper's
@@ -44,15 +47,28 @@ class HeadingFixes:
     t_s : (E,) epoch times, s, on the trajectory's time base.
     heading_rad : (E,) ENU yaw (from east, counter-clockwise), rad; NaN where none.
     accepted : (E,) bool, True where the heading may be used.
+    sigma_rad : (E,) 1-sigma of each heading, rad, or None when unknown (equal weights).
     """
 
     t_s: np.ndarray
     heading_rad: np.ndarray
     accepted: np.ndarray
+    sigma_rad: np.ndarray | None = None
 
     def usable(self) -> np.ndarray:
-        """(E,) bool: accepted and finite."""
-        return np.asarray(self.accepted, dtype=bool) & np.isfinite(self.heading_rad)
+        """(E,) bool: accepted, finite, and with a positive finite sigma where sigmas are given."""
+        ok = np.asarray(self.accepted, dtype=bool) & np.isfinite(self.heading_rad)
+        if self.sigma_rad is not None:
+            with np.errstate(invalid="ignore"):
+                ok &= np.isfinite(self.sigma_rad) & (np.asarray(self.sigma_rad) > 0.0)
+        return ok
+
+    def weights(self) -> np.ndarray:
+        """(E,) weight of each heading in a block's mean: ``1 / sigma^2``, or 1 without sigmas."""
+        if self.sigma_rad is None:
+            return np.ones(self.t_s.shape)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self.usable(), 1.0 / np.asarray(self.sigma_rad, dtype=float) ** 2, 0.0)
 
 
 @dataclass(frozen=True)
@@ -84,8 +100,10 @@ def block_offsets(
     diff = wrap_angle(fixes.heading_rad[inside] - traj.yaw_at(tf)) if tf.size else np.zeros(0)
     block_of_fix = np.minimum(np.floor((tf - t[0]) / window_s).astype(int), n_blocks - 1)
     n_fixes = np.bincount(block_of_fix, minlength=n_blocks)
+    w = fixes.weights()[inside]
     mean = np.arctan2(
-        np.bincount(block_of_fix, np.sin(diff), n_blocks), np.bincount(block_of_fix, np.cos(diff), n_blocks)
+        np.bincount(block_of_fix, w * np.sin(diff), n_blocks),
+        np.bincount(block_of_fix, w * np.cos(diff), n_blocks),
     )
     # carry the last block's offset forward over blocks without a heading
     last = np.maximum.accumulate(np.where(n_fixes > 0, np.arange(n_blocks), -1))
@@ -116,8 +134,8 @@ def correct_heading(
     """
     cfg = config or CorrectionConfig()
     traj.check()
-    for name in ("t_s", "heading_rad", "accepted"):
-        if getattr(fixes, name).shape != fixes.t_s.shape:
+    for name in ("t_s", "heading_rad", "accepted", "sigma_rad"):
+        if getattr(fixes, name) is not None and getattr(fixes, name).shape != fixes.t_s.shape:
             raise DataError(
                 f"heading fixes: {name} has shape {getattr(fixes, name).shape}, expected {fixes.t_s.shape}"
             )

@@ -2,8 +2,8 @@
 
 All times share one base (GPS seconds for a drive). Every method starts from an initial pose given by
 the caller: a position and a yaw at the start of its trajectory. :func:`initial_yaw_rad` derives that yaw
-from the first accepted absolute heading, carried back to the start by the relative trajectory's own yaw
-change; the VO is moved onto the initial pose by a rotation about up and a translation
+from the accepted absolute headings of the first seconds, each carried back to the start by the relative
+trajectory's own yaw change; the VO is moved onto the initial pose by a rotation about up and a translation
 (:func:`align_start`), so its own pitch and roll are kept.
 """
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dr_fg.errors import DataError, EstimationError
-from dr_fg.frames import rot_zyx
+from dr_fg.frames import rot_zyx, wrap_angle
 from dr_fg.staged.conventional import (  # re-exported: the conventional baseline's fixes
     ConventionalHeadingConfig,
     FixQuality,
@@ -58,18 +58,23 @@ class MethodResult:
     diagnostics: dict = field(default_factory=dict)
 
 
-def initial_yaw_rad(traj: Trajectory, fixes: HeadingFixes) -> float:
-    """Yaw at ``traj``'s first pose implied by the first accepted heading inside its span, rad.
+def initial_yaw_rad(traj: Trajectory, fixes: HeadingFixes, *, window_s: float = 5.0) -> float:
+    """Yaw at ``traj``'s first pose implied by the accepted headings of its first seconds, rad.
 
-    With that heading ``phi`` at time ``t_f``: ``phi - (yaw(t_f) - yaw(t_0))``, the yaw change taken
-    from ``traj`` itself (unwrapped). Raises EstimationError when no accepted heading falls in the span.
+    Each accepted heading ``phi_i`` at ``t_i`` implies the start yaw ``phi_i - (yaw(t_i) - yaw(t_0))``,
+    the yaw change taken from ``traj`` itself (unwrapped). The result is the circular median of those
+    implied yaws over the ``window_s`` seconds from the first accepted heading: one faulty first heading
+    (a window solved just after the canyon hid most satellites) would otherwise tilt the whole start.
+    Raises EstimationError when no accepted heading falls in the span.
     """
     use = fixes.usable() & (fixes.t_s >= traj.t_s[0]) & (fixes.t_s <= traj.t_s[-1])
     if not use.any():
         raise EstimationError("no accepted absolute heading inside the trajectory's time span")
-    i = int(np.flatnonzero(use)[0])
+    i = np.flatnonzero(use)
+    i = i[fixes.t_s[i] <= fixes.t_s[i[0]] + window_s]
     yaw = np.interp(fixes.t_s[i], traj.t_s, traj.yaw_unwrapped_rad)
-    return float(fixes.heading_rad[i] - (yaw - traj.yaw_unwrapped_rad[0]))
+    implied = fixes.heading_rad[i] - (yaw - traj.yaw_unwrapped_rad[0])
+    return float(wrap_angle(implied[0] + np.median(wrap_angle(implied - implied[0]))))
 
 
 def align_start(traj: Trajectory, *, p0_enu_m, yaw0_rad: float) -> Trajectory:

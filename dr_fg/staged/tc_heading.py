@@ -173,8 +173,8 @@ class TcHeadingResult:
     reason: np.ndarray
 
     def fixes(self) -> HeadingFixes:
-        """The accepted headings, for the heading correction."""
-        return HeadingFixes(self.t_gps_s, self.heading_rad, self.accepted)
+        """The accepted headings with their sigmas, for the heading correction."""
+        return HeadingFixes(self.t_gps_s, self.heading_rad, self.accepted, self.sigma_rad)
 
     def reason_counts(self) -> dict[str, int]:
         """Number of epochs per reason name."""
