@@ -373,6 +373,8 @@ class Pipeline:
         for name, res in results.items():
             try:
                 metrics["methods"][name] = evaluate_trajectory(res.trajectory, ref)
+                if res.filtered is not None:
+                    metrics["methods"][name]["filtered"] = evaluate_trajectory(res.filtered, ref)
             except DrFgError as err:
                 metrics["methods"][name] = {"error": str(err)}
         return metrics
@@ -383,6 +385,9 @@ class Pipeline:
         for name, res in results.items():
             tr = res.trajectory
             write_tum(out_dir / f"trajectory_{name}.tum", tr.t_s, tr.p_enu_m, tr.R_enu_body)
+            if res.filtered is not None:
+                f = res.filtered
+                write_tum(out_dir / f"trajectory_{name}-filtered.tum", f.t_s, f.p_enu_m, f.R_enu_body)
         write_json(out_dir / "metrics.json", metrics)
         write_toml(
             out_dir / "run.toml",

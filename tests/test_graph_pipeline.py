@@ -27,6 +27,17 @@ def test_trajectories_and_metrics(output):
         np.testing.assert_allclose(p, res.trajectory.p_enu_m, atol=1e-4)
         m = output.metrics["methods"][name]
         assert m["error_per_100m_m"] < 0.1 and m["heading_rms_deg"] < 0.2
+    # The online methods also write their causal (filtered) poses, one per GNSS epoch, and score them;
+    # smoothing can only help.
+    for name in ("joint", "joint-novo"):
+        t, p, R = read_tum(output.out_dir / f"trajectory_{name}-filtered.tum")
+        filtered = output.results[name].filtered
+        np.testing.assert_allclose(t, filtered.t_s, atol=1e-6)
+        np.testing.assert_allclose(p, filtered.p_enu_m, atol=1e-4)
+        m = output.metrics["methods"][name]
+        assert m["filtered"]["heading_rms_deg"] < 1.0  # includes the epochs before the heading is settled
+        assert m["heading_rms_deg"] <= m["filtered"]["heading_rms_deg"]
+    assert output.results["joint-batch"].filtered is None
     batch = output.metrics["diagnostics"]["joint-batch"]
     assert batch["lm_cost_final"] <= batch["lm_cost_initial"]
     # Without a camera the two online methods are one computation.

@@ -21,6 +21,7 @@ from dr_fg.graph.inputs import JointInputs
 from dr_fg.graph.online import OnlineResult, OnlineSmoother
 from dr_fg.graph.result import NodeSeries, rejected_measurements
 from dr_fg.staged.methods import MethodResult
+from dr_fg.trajectory import Trajectory
 
 if TYPE_CHECKING:
     from dr_fg.pipeline import RunContext
@@ -66,14 +67,22 @@ def _diagnostics(res: OnlineResult, wall_s: float) -> dict:
     }
 
 
-def _finish(ctx: RunContext, name: str, res: OnlineResult, series: NodeSeries, diagnostics: dict, extra=None):
+def _finish(
+    ctx: RunContext,
+    name: str,
+    res: OnlineResult,
+    series: NodeSeries,
+    diagnostics: dict,
+    extra=None,
+    filtered: Trajectory | None = None,
+):
     rejected = rejected_measurements(res.doppler, series, ctx.gnss.prr_mps.shape, res.rejection_weight)
     diagnostics["n_doppler_rejected"] = int(rejected.sum())
     states = series.arrays()
     if extra:
         states.update(extra)
     ctx._cache.setdefault(ARRAYS_KEY, {})[name] = {"states": states, "rejected": rejected}
-    return MethodResult(name, series.trajectory, diagnostics)
+    return MethodResult(name, series.trajectory, diagnostics, filtered)
 
 
 def _online_method(ctx: RunContext, name: str, use_camera: bool) -> MethodResult:
@@ -84,7 +93,8 @@ def _online_method(ctx: RunContext, name: str, use_camera: bool) -> MethodResult
         "filtered_p_enu_m": res.filtered_p_enu_m,
         "filtered_yaw_rad": np.arctan2(res.filtered_R_enu_body[:, 1, 0], res.filtered_R_enu_body[:, 0, 0]),
     }
-    return _finish(ctx, name, res, series, _diagnostics(res, wall_s), filtered)
+    trajectory = Trajectory(res.filtered_t_s, res.filtered_p_enu_m, res.filtered_R_enu_body)
+    return _finish(ctx, name, res, series, _diagnostics(res, wall_s), filtered, trajectory)
 
 
 def method_joint(ctx: RunContext) -> MethodResult:

@@ -51,11 +51,13 @@ METHOD_NAMES = ("vo", "vo+gps", "imu+gps-tc", "vo+gps-tc")
 
 @dataclass(frozen=True)
 class MethodResult:
-    """One method's trajectory and JSON-ready diagnostics."""
+    """One method's trajectory and JSON-ready diagnostics; an online method also gives its causal
+    (filtered) trajectory: the pose it reported at each epoch, before later data smoothed it."""
 
     name: str
     trajectory: Trajectory
     diagnostics: dict = field(default_factory=dict)
+    filtered: Trajectory | None = None
 
 
 def initial_yaw_rad(traj: Trajectory, fixes: HeadingFixes, *, window_s: float = 5.0) -> float:
