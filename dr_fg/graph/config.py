@@ -202,7 +202,11 @@ class SmootherConfig(_Frozen):
         "metres away barely change with it).",
     )
     relinearize_skip: int = Field(
-        1, ge=1, description="iSAM2 checks relinearisation every this many updates."
+        10,
+        ge=1,
+        description="iSAM2 checks relinearisation every this many updates (0.5 s at 20 Hz). Measured on "
+        "the demo drive with landmarks: 10 instead of 1 cuts the median update from 14.6 to 5.5 ms at "
+        "the same error per 100 m (0.052 m).",
     )
     factorization: Literal["QR", "CHOLESKY"] = Field(
         "CHOLESKY",
@@ -239,4 +243,12 @@ class JointConfig(_Frozen):
     batch: BatchConfig = BatchConfig()
     merge_tolerance_s: float = Field(
         1e-3, gt=0.0, description="A keyframe this close to a GNSS epoch shares that epoch's node, s."
+    )
+    frontend_queue: int = Field(
+        8,
+        ge=0,
+        description="Camera frames the visual front end may run ahead of the smoother, in a thread of its "
+        "own (OpenCV releases the interpreter lock, so image decoding and tracking overlap the graph "
+        "updates on a second core). 0 runs the front end in line. The results are the same either way: "
+        "the front end never reads the smoother's estimates.",
     )

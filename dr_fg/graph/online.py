@@ -36,6 +36,7 @@ from dr_fg.graph.doppler import DopplerRows, doppler_rows
 from dr_fg.graph.heading_init import HeadingInit, initial_heading
 from dr_fg.graph.inputs import CanIntegrals, JointInputs
 from dr_fg.graph.landmarks import Landmarks
+from dr_fg.vo.ahead import TracksAhead
 from dr_fg.vo.config import FrontEndConfig
 from dr_fg.vo.frontend import STATUS_FAILED, FrontEnd
 
@@ -217,49 +218,49 @@ class OnlineSmoother:
         events = np.lexsort((-order, times))  # frames (1) before epochs (0) at equal times
 
         filtered_t, filtered_R, filtered_p, update_s = [], [], [], []
-        frontend_s = 0.0
         pending_tracks = None  # keyframe tracks waiting for their paired epoch's node
         n_no_sats = 0
-        for ev in events.tolist():
-            if order[ev] == 1:
-                f = int(index[ev])
+        image_of = None if cam is None else (lambda i: cam.image(int(frames[i])))
+        with TracksAhead(front, t_f, image_of, cfg.frontend_queue) as ahead:
+            for ev in events.tolist():
+                if order[ev] == 1:
+                    f = int(index[ev])
+                    ft = ahead.next(f)
+                    if not ft.is_keyframe or ft.status == STATUS_FAILED:
+                        continue
+                    if pair[f] >= 0:
+                        pending_tracks = (int(frames[f]), ft)
+                        continue
+                    k = self._add_node(float(t_f[f]), -1, int(frames[f]), can_f, f, first)
+                    self.landmarks.on_keyframe(k, float(t_f[f]), ft, self._last, self)
+                    continue
+                e = int(index[ev])
                 t0 = time.perf_counter()
-                ft = front.process(float(t_f[f]), cam.image(int(frames[f])))
-                frontend_s += time.perf_counter() - t0
-                if not ft.is_keyframe or ft.status == STATUS_FAILED:
-                    continue
-                if pair[f] >= 0:
-                    pending_tracks = (int(frames[f]), ft)
-                    continue
-                k = self._add_node(float(t_f[f]), -1, int(frames[f]), can_f, f, first)
-                self.landmarks.on_keyframe(k, float(t_f[f]), ft, self._last, self)
-                continue
-            e = int(index[ev])
-            t0 = time.perf_counter()
-            frame = pending_tracks[0] if pending_tracks is not None else -1
-            k = self._add_node(float(t_e[e]), int(epochs[e]), frame, can_e, e, first)
-            rec = self.builder.doppler(
-                k,
-                self.nodes.segment[k],
-                int(epochs[e]),
-                float(can_e.wheel_speed_mps[e]),
-                float(can_e.yaw_rate_radps[e]),
-            )
-            if rec is None:
-                n_no_sats += 1
-            else:
-                self._add(rec.factor)
-                self.doppler.append(rec)
-            if pending_tracks is not None:
-                self.landmarks.on_keyframe(k, float(t_e[e]), pending_tracks[1], self._last, self)
-                pending_tracks = None
-            self._update(int(epochs[e]))
-            update_s.append(time.perf_counter() - t0)
-            filtered_t.append(float(t_e[e]))
-            filtered_R.append(self._last.R_enu_body)
-            filtered_p.append(self._last.p_enu_m)
-            if progress is not None:
-                progress(e, t_e.size)
+                frame = pending_tracks[0] if pending_tracks is not None else -1
+                k = self._add_node(float(t_e[e]), int(epochs[e]), frame, can_e, e, first)
+                rec = self.builder.doppler(
+                    k,
+                    self.nodes.segment[k],
+                    int(epochs[e]),
+                    float(can_e.wheel_speed_mps[e]),
+                    float(can_e.yaw_rate_radps[e]),
+                )
+                if rec is None:
+                    n_no_sats += 1
+                else:
+                    self._add(rec.factor)
+                    self.doppler.append(rec)
+                if pending_tracks is not None:
+                    self.landmarks.on_keyframe(k, float(t_e[e]), pending_tracks[1], self._last, self)
+                    pending_tracks = None
+                self._update(int(epochs[e]))
+                update_s.append(time.perf_counter() - t0)
+                filtered_t.append(float(t_e[e]))
+                filtered_R.append(self._last.R_enu_body)
+                filtered_p.append(self._last.p_enu_m)
+                if progress is not None:
+                    progress(e, t_e.size)
+            frontend_s = ahead.busy_s
 
         self._record_window()
         smoothed = [self._smoothed[k] for k in range(len(self.nodes.t_s))]
