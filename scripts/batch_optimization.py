@@ -28,12 +28,18 @@ def main() -> None:
     ap.add_argument("drive", type=Path)
     ap.add_argument("--no-camera", action="store_true", help="the joint graph without landmarks")
     ap.add_argument("--ordering", choices=("colamd", "metis"), default="colamd")
+    ap.add_argument(
+        "--relative-tolerance",
+        type=float,
+        default=JointConfig().batch.relative_tolerance,
+        help="stop when an iteration lowers the cost by less, relatively",
+    )
     ap.add_argument("--out", type=Path, help="folder for trajectory_joint-batch.tum")
     args = ap.parse_args()
 
     drive = load_drive(args.drive)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
-    config = JointConfig(batch={"ordering": args.ordering})
+    config = JointConfig(batch={"ordering": args.ordering, "relative_tolerance": args.relative_tolerance})
     inputs = JointInputs.from_drive(
         drive, gnss, p0_enu_m=first_fix_enu(gnss, drive.origin), camera=not args.no_camera
     )

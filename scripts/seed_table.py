@@ -33,7 +33,7 @@ def drive_for(scenario: str, seed: int, folder: Path) -> Path:
 def few_satellite_availability(metrics: dict) -> float:
     """TC heading availability over the epochs with 1 to 3 visible satellites (NaN without any)."""
     tc = metrics["availability"]["tc"]
-    rows = [tc[n] for n in ("1", "2", "3") if n in tc]  # JSON keys
+    rows = [tc[n] for n in (1, 2, 3) if n in tc]
     epochs = sum(r["epochs"] for r in rows)
     return sum(r["accepted"] for r in rows) / epochs if epochs else float("nan")
 

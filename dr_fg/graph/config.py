@@ -222,7 +222,11 @@ class BatchConfig(_Frozen):
 
     max_iterations: int = Field(30, ge=1, description="Outer iterations at most.")
     relative_tolerance: float = Field(
-        1e-6, gt=0.0, description="Stop when the cost falls by less, relatively."
+        1e-4,
+        gt=0.0,
+        description="Stop when an iteration lowers the cost by less, relatively. After the first steps the "
+        "robust Doppler weights make the cost creep down by ~1e-5 per iteration: on a 6 km drive 1e-6 ran "
+        "all 30 iterations (246 s) for 0.1 % of cost and 0.001 m per 100 m, 1e-4 stopped after 3 (26 s).",
     )
     absolute_tolerance: float = Field(1e-6, ge=0.0, description="... or by less than this.")
     lambda_initial: float = Field(1e-5, gt=0.0, description="Initial damping.")
