@@ -1,15 +1,15 @@
-"""The front end run ahead in a thread gives exactly what it gives in line, and fails loudly."""
+"""The front end run ahead in a child process gives exactly what it gives in line, and fails loudly."""
 
 from __future__ import annotations
 
-import threading
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 from test_vo_scenes import rendered_drive
 
+from dr_fg.errors import DataError
 from dr_fg.vo.ahead import TracksAhead
-from dr_fg.vo.frontend import FrontEnd
 
 
 @pytest.fixture(scope="module")
@@ -18,8 +18,13 @@ def frames():
     return drive
 
 
+def ahead_of(frames, depth, camera=None):
+    n = len(frames)
+    return TracksAhead(frames.calibration, None, frames.t_s, camera or frames, np.arange(n), depth)
+
+
 def all_tracks(frames, depth):
-    with TracksAhead(FrontEnd(frames.calibration), frames.t_s, frames.image, depth) as ahead:
+    with ahead_of(frames, depth) as ahead:
         out = [ahead.next(i) for i in range(len(frames))]
         assert ahead.busy_s > 0.0
     return out
@@ -35,29 +40,36 @@ def test_threaded_equals_inline(frames):
         np.testing.assert_array_equal(a.inlier, b.inlier)
 
 
-def test_an_image_error_reaches_the_consumer(frames):
-    def image(i):
-        if i == 5:
-            raise OSError("frame 5: cannot read camera/000005.png")
-        return frames.image(i)
+@dataclass
+class BrokenFrames:
+    """Frames whose sixth image cannot be read."""
 
-    with TracksAhead(FrontEnd(frames.calibration), frames.t_s, image, 3) as ahead:
+    frames: object
+
+    def image(self, i):
+        if i == 5:
+            raise DataError("cannot read the image", path="camera/000005.png", row=7)
+        return self.frames.image(i)
+
+
+def test_an_image_error_reaches_the_consumer(frames):
+    with ahead_of(frames, 3, BrokenFrames(frames)) as ahead:
         for i in range(5):
             ahead.next(i)
-        with pytest.raises(OSError, match="000005"):
+        with pytest.raises(DataError, match="000005.png"):
             ahead.next(5)
 
 
 def test_frames_must_be_asked_for_in_order(frames):
-    with TracksAhead(FrontEnd(frames.calibration), frames.t_s, frames.image, 2) as ahead:
+    with ahead_of(frames, 2) as ahead:
         ahead.next(0)
         with pytest.raises(ValueError, match="next of 40 frames is 1"):
             ahead.next(2)
 
 
-def test_leaving_early_stops_the_thread(frames):
-    before = threading.active_count()
-    with TracksAhead(FrontEnd(frames.calibration), frames.t_s, frames.image, 2) as ahead:
+def test_leaving_early_stops_the_child(frames):
+    with ahead_of(frames, 2) as ahead:
         ahead.next(0)
-        assert threading.active_count() == before + 1
-    assert threading.active_count() == before
+        child = ahead._child
+        assert child.is_alive()
+    assert not child.is_alive() and child.exitcode == 0

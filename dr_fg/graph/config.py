@@ -251,8 +251,8 @@ class JointConfig(_Frozen):
     frontend_queue: int = Field(
         8,
         ge=0,
-        description="Camera frames the visual front end may run ahead of the smoother, in a thread of its "
-        "own (OpenCV releases the interpreter lock, so image decoding and tracking overlap the graph "
-        "updates on a second core). 0 runs the front end in line. The results are the same either way: "
-        "the front end never reads the smoother's estimates.",
+        description="Camera frames the visual front end may run ahead of the smoother, in a process of its "
+        "own, so that image decoding and tracking overlap the graph updates on a second core "
+        "(dr_fg.vo.ahead). 0 runs the front end in line. The results are the same either way: the front "
+        "end never reads the smoother's estimates.",
     )

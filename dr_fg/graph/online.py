@@ -38,7 +38,7 @@ from dr_fg.graph.inputs import CanIntegrals, JointInputs
 from dr_fg.graph.landmarks import Landmarks
 from dr_fg.vo.ahead import TracksAhead
 from dr_fg.vo.config import FrontEndConfig
-from dr_fg.vo.frontend import STATUS_FAILED, FrontEnd
+from dr_fg.vo.frontend import STATUS_FAILED
 
 
 @dataclass
@@ -179,10 +179,9 @@ class OnlineSmoother:
             t_f_all = np.asarray(cam.t_s, dtype=float)
             frames = np.flatnonzero((t_f_all >= max(ct[0], t_e[0])) & (t_f_all <= ct[-1]))
             t_f = t_f_all[frames]
-            front = FrontEnd(cam.calibration, self.frontend_config)
             self.landmarks = Landmarks(cam.calibration, cfg.camera)
         else:
-            frames, t_f, front = np.zeros(0, int), np.zeros(0), None
+            frames, t_f = np.zeros(0, int), np.zeros(0)
         pair = _frame_pairs(t_e, t_f, cfg.merge_tolerance_s)
         can_e = CanIntegrals.at(inp, t_e)
         can_f = CanIntegrals.at(inp, t_f)
@@ -220,8 +219,9 @@ class OnlineSmoother:
         filtered_t, filtered_R, filtered_p, update_s = [], [], [], []
         pending_tracks = None  # keyframe tracks waiting for their paired epoch's node
         n_no_sats = 0
-        image_of = None if cam is None else (lambda i: cam.image(int(frames[i])))
-        with TracksAhead(front, t_f, image_of, cfg.frontend_queue) as ahead:
+        calibration = None if cam is None else cam.calibration
+        ahead = TracksAhead(calibration, self.frontend_config, t_f, cam, frames, cfg.frontend_queue)
+        with ahead:
             for ev in events.tolist():
                 if order[ev] == 1:
                     f = int(index[ev])
