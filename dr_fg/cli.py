@@ -134,13 +134,47 @@ def _parse_methods(text: str) -> tuple[str, ...]:
     return names
 
 
-def _run(drive: Path, methods: tuple[str, ...], out: Path):
+def _config_values(path: Path | None) -> dict:
+    """Run settings from a TOML file: RunConfig fields at the top level, or a run.toml's [config]."""
+    import tomllib
+
+    from dr_fg.errors import ConfigError
+
+    if path is None:
+        return {}
+    try:
+        values = tomllib.loads(path.read_text())
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read the configuration ({err.strerror})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML ({err})") from None
+    return values.get("config", values) if "dr_fg_version" in values else values
+
+
+def _run(
+    drive: Path,
+    methods: tuple[str, ...] | None,
+    out: Path,
+    config_file: Path | None = None,
+    no_vo: bool = False,
+):
     """Run the pipeline with progress bars and print the results table."""
     from rich.progress import Progress as Bars
 
-    from dr_fg.pipeline import Pipeline, RunConfig
+    from dr_fg.errors import ConfigError
+    from dr_fg.pipeline import METHODS, Pipeline, RunConfig
 
-    config = RunConfig.build(methods=methods)
+    values = _config_values(config_file)
+    if methods is not None:
+        values["methods"] = methods
+    values.setdefault("methods", tuple(METHODS))
+    if no_vo:
+        graph = values.setdefault("graph", {})
+        graph.setdefault("camera", {})["enabled"] = False
+    try:
+        config = RunConfig.build(**values)
+    except ConfigError as err:
+        raise (ConfigError(f"{config_file}: {err}") if config_file is not None else err) from None
     with Bars(transient=True) as bars:
         tasks: dict[str, int] = {}
 
@@ -190,13 +224,23 @@ def _print_table(metrics: dict) -> None:
 @known_errors
 def run(
     drive: Annotated[Path, typer.Argument(help="Drive folder in the dr-fg/1 format.")],
-    method: Annotated[str, typer.Option(help="Comma-separated method names, or 'all'.")] = "all",
+    method: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated method names, or 'all' (default: the config's, else all)."),
+    ] = None,
     out: Annotated[Path, typer.Option(help="Results root; a timestamped folder is made inside.")] = Path(
         "results"
     ),
+    config: Annotated[
+        Path | None,
+        typer.Option(help="TOML file of run settings (RunConfig fields, or a run.toml written by a run)."),
+    ] = None,
+    no_vo: Annotated[
+        bool, typer.Option("--no-vo", help="Run the joint methods without the camera (ablation).")
+    ] = False,
 ) -> None:
     """Run methods on a drive; write trajectories, metrics.json and run.toml; print the table."""
-    _run(drive, _parse_methods(method), out)
+    _run(drive, None if method is None else _parse_methods(method), out, config, no_vo)
 
 
 @app.command()

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import tomllib
 
 import numpy as np
 import pytest
@@ -151,3 +152,45 @@ def test_simulate_run_evaluate_view_report(tmp_path):
     assert res.returncode == 0, res.stderr
     pngs = sorted((run_dir / "figures").glob("*.png"))
     assert len(pngs) == 4
+
+
+def test_run_takes_a_config_file_and_the_no_vo_ablation(tmp_path):
+    """Settings from a TOML file reach the run (and its run.toml, which can be passed back in);
+    --no-vo runs the joint graph without its camera; a bad setting is one line naming the file."""
+    drive = tmp_path / "drive"
+    res = dr_fg(
+        "simulate", "--out", str(drive), "--seed", "3", "--length-m", "120", "--camera-scale", "0.25",
+        tmp_path=tmp_path,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    cfg = tmp_path / "settings.toml"
+    cfg.write_text('methods = ["joint"]\n[graph.smoother]\nlag_s = 3.0\n')
+    res = dr_fg(
+        "run", str(drive), "--config", str(cfg), "--no-vo", "--out", str(tmp_path / "a"), tmp_path=tmp_path
+    )
+    assert res.returncode == 0, res.stderr
+    (run_dir,) = (tmp_path / "a").iterdir()
+    written = tomllib.loads((run_dir / "run.toml").read_text())["config"]
+    assert written["methods"] == ["joint"]
+    assert written["graph"]["smoother"]["lag_s"] == 3.0
+    assert written["graph"]["camera"]["enabled"] is False
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["diagnostics"]["joint"]["n_keyframe_nodes"] == 0
+    assert metrics["diagnostics"]["joint"]["n_frames"] == 0
+
+    # the run.toml of that run reproduces it; --method overrides its methods
+    res = dr_fg(
+        "run", str(drive), "--config", str(run_dir / "run.toml"), "--method", "joint,joint-novo",
+        "--out", str(tmp_path / "b"), tmp_path=tmp_path,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    (again,) = (tmp_path / "b").iterdir()
+    m2 = json.loads((again / "metrics.json").read_text())["methods"]
+    assert m2["joint"]["error_per_100m_m"] == pytest.approx(metrics["methods"]["joint"]["error_per_100m_m"])
+    assert m2["joint-novo"]["error_per_100m_m"] == pytest.approx(m2["joint"]["error_per_100m_m"])
+
+    cfg.write_text("[graph.smoother]\nlag_s = -1.0\n")
+    res = dr_fg("run", str(drive), "--config", str(cfg), "--out", str(tmp_path / "c"), tmp_path=tmp_path)
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(cfg) in lines[0] and "lag_s" in lines[0], res.stderr
