@@ -159,6 +159,7 @@ class OnlineSmoother:
         self._t0 = 0.0
         self._hold_until_s = 0.0  # states before this stay until it (the heading initialisation window)
         self._cutoff = -np.inf  # the smoother's marginalisation cutoff at the last update (timestamps)
+        self._stamps: dict[float, float] = {}  # time (s) -> smoother timestamp
         self.landmarks: Landmarks | None = None
 
     # ------------------------------------------------------------------ run
@@ -200,6 +201,7 @@ class OnlineSmoother:
             config=cfg.heading_init,
         )
         self._hold_until_s = init.t_end_s
+        self._stamps.clear()
         c, s = np.cos(init.heading0_rad), np.sin(init.heading0_rad)
         first = NodeState(
             R_enu_body=np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]),
@@ -319,9 +321,13 @@ class OnlineSmoother:
         down to ``marginalize_every_s``, so that old states leave the window in batches. States of the
         heading initialisation's window are stamped no earlier than its end minus the lag: they all stay
         until that window has been processed (its headings are only settled by its later epochs)."""
-        q = self.config.smoother.marginalize_every_s
-        t = max(t_s, self._hold_until_s - self.config.smoother.lag_s)
-        return float(np.floor((t - self._t0) / q) * q)
+        # Memoised: the landmarks ask for the stamps of the same few keyframe times at every update.
+        stamp = self._stamps.get(t_s)
+        if stamp is None:
+            q = self.config.smoother.marginalize_every_s
+            t = max(t_s, self._hold_until_s - self.config.smoother.lag_s)
+            stamp = self._stamps[t_s] = float(np.floor((t - self._t0) / q) * q)
+        return stamp
 
     def pose_of(self, k: int) -> np.ndarray:
         """Current estimate (4, 4) ``T_enu_body`` of node ``k`` (pending or in the smoother)."""
