@@ -17,7 +17,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from dr_fg import __version__
 from dr_fg.errors import ConfigError, DataError, DrFgError
 from dr_fg.evaluate import availability, evaluate_trajectory, reference_trajectory
-from dr_fg.frames import ecef_to_enu
 from dr_fg.gnss.velocity import DopplerVelocityConfig
 from dr_fg.graph import methods as joint
 from dr_fg.graph.config import JointConfig
@@ -108,9 +107,7 @@ class RunContext:
         """The start position: the first GNSS fix in ENU, or the origin (zero)."""
         if self.config.initial_position == "origin":
             return np.zeros(3)
-        rx = self.gnss.rx
-        first = int(np.flatnonzero(rx.source != 2)[0])
-        return ecef_to_enu(rx.pos_ecef_m[first], self.drive.origin)
+        return self.gnss.rx.first_fix_enu_m(self.drive.origin)
 
     def calibration(self) -> Calibration:
         if "calibration" not in self._cache:

@@ -14,7 +14,7 @@ from scipy.ndimage import median_filter
 
 from dr_fg.constants import C_MPS, GPS_L1_WAVELENGTH_M
 from dr_fg.errors import DataError
-from dr_fg.frames import R_ecef_enu
+from dr_fg.frames import R_ecef_enu, ecef_to_enu
 from dr_fg.gnss.ephemeris import SatStates, satellite_states_at_reception
 from dr_fg.gnss.geometry import elevation_azimuth, line_of_sight
 from dr_fg.gnss.spp import single_point_positions
@@ -43,6 +43,12 @@ class ReceiverPositions:
     @property
     def n_rejected(self) -> int:
         return int(np.count_nonzero(self.source == 3))
+
+    def first_fix_enu_m(self, origin: Origin) -> np.ndarray:
+        """(3,) the track's position at the first epoch it does not merely hold, ENU m about ``origin``:
+        the estimators' default start (the static file position where the track begins with it)."""
+        first = int(np.flatnonzero(self.source != 2)[0])
+        return ecef_to_enu(self.pos_ecef_m[first], origin)
 
 
 def receiver_positions(

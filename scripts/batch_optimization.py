@@ -10,8 +10,6 @@ import argparse
 import time
 from pathlib import Path
 
-from online_smoothing import first_fix_enu
-
 from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
 from dr_fg.graph.batch import levenberg_marquardt
 from dr_fg.graph.config import JointConfig
@@ -41,7 +39,7 @@ def main() -> None:
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
     config = JointConfig(batch={"ordering": args.ordering, "relative_tolerance": args.relative_tolerance})
     inputs = JointInputs.from_drive(
-        drive, gnss, p0_enu_m=first_fix_enu(gnss, drive.origin), camera=not args.no_camera
+        drive, gnss, p0_enu_m=gnss.rx.first_fix_enu_m(drive.origin), camera=not args.no_camera
     )
     t0 = time.perf_counter()
     res = OnlineSmoother(inputs, config).run()

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
-from dr_fg.frames import ecef_to_enu
 from dr_fg.graph.config import JointConfig
 from dr_fg.graph.inputs import JointInputs
 from dr_fg.graph.online import OnlineSmoother
@@ -24,12 +23,6 @@ from dr_fg.io import load_drive
 from dr_fg.io.results import write_tum
 from dr_fg.products import gnss_products
 from dr_fg.trajectory import Trajectory
-
-
-def first_fix_enu(gnss, origin) -> np.ndarray:
-    """The first epoch's own single-point fix in ENU (as the pipeline's default start)."""
-    first = int(np.flatnonzero(gnss.rx.source != 2)[0])
-    return ecef_to_enu(gnss.rx.pos_ecef_m[first], origin)
 
 
 def main() -> None:
@@ -44,7 +37,7 @@ def main() -> None:
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
     config = JointConfig(smoother={"lag_s": args.lag})
     inputs = JointInputs.from_drive(
-        drive, gnss, p0_enu_m=first_fix_enu(gnss, drive.origin), camera=not args.no_camera
+        drive, gnss, p0_enu_m=gnss.rx.first_fix_enu_m(drive.origin), camera=not args.no_camera
     )
     t0 = time.perf_counter()
     res = OnlineSmoother(inputs, config).run()

@@ -45,3 +45,13 @@ def test_enu_line_of_sight_matches_elevation_and_azimuth(canyon):
     assert np.allclose(np.arcsin(u[:, 2]), g.el_rad[ok], atol=2e-4)
     az = np.arctan2(u[:, 0], u[:, 1])
     assert np.allclose(np.angle(np.exp(1j * (az - g.az_rad[ok]))), 0.0, atol=2e-3)
+
+
+def test_first_fix_is_the_track_at_its_first_own_epoch(canyon):
+    """The default start: the track at the first epoch that is not merely held (here a real fix), within
+    the canyon's single-point error of the true start."""
+    rx = receiver_positions(canyon.gnss, canyon.ephemerides)
+    first = int(np.flatnonzero(rx.source != 2)[0])
+    p0 = rx.first_fix_enu_m(canyon.origin)
+    np.testing.assert_allclose(p0, ecef_to_enu(rx.pos_ecef_m[first], canyon.origin))
+    assert np.linalg.norm(p0[:2] - _truth_at_epochs(canyon)[first, :2]) < 30.0
