@@ -21,6 +21,7 @@ from pydantic import Field
 from dr_fg.staged.config import StagedConfig
 from dr_fg.staged.gyro_bias import GyroBiasConfig, GyroBiasFit, fit_gyro_bias
 from dr_fg.staged.screening import (
+    ScreenedFit,
     Screening,
     as_series,
     gate_innovations,
@@ -54,7 +55,7 @@ class WheelScaleConfig(StagedConfig):
 
 
 @dataclass(frozen=True)
-class WheelScaleFit:
+class WheelScaleFit(ScreenedFit):
     """Least-squares wheel-speed scale: ``true speed = scale * wheel speed``.
 
     ``scale`` and ``sigma`` (1-sigma, from the residual scatter) use every accepted sample. The online
@@ -70,14 +71,6 @@ class WheelScaleFit:
     scale_online: np.ndarray
     sigma_online: np.ndarray
     n_used_online: np.ndarray
-
-    @property
-    def n_used(self) -> int:
-        return self.screening.n_used
-
-    @property
-    def n_rejected(self) -> int:
-        return self.screening.n_rejected
 
     def scale_at(self, t_s, default: float = 1.0) -> np.ndarray:
         """The online scale in force at times ``t_s`` (latest estimate at or before), ``default`` before

@@ -31,7 +31,14 @@ from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
 from dr_fg.staged.config import StagedConfig
 from dr_fg.staged.dead_reckoning import gyro_heading_at
-from dr_fg.staged.screening import Screening, as_series, gate_innovations, online_at, screen_candidates
+from dr_fg.staged.screening import (
+    ScreenedFit,
+    Screening,
+    as_series,
+    gate_innovations,
+    online_at,
+    screen_candidates,
+)
 
 
 class GyroBiasConfig(StagedConfig):
@@ -52,7 +59,7 @@ class GyroBiasConfig(StagedConfig):
 
 
 @dataclass(frozen=True)
-class GyroBiasFit:
+class GyroBiasFit(ScreenedFit):
     """Least-squares gyro yaw-rate bias, rad/s: ``true rate = measured rate - bias``.
 
     ``sigma_radps`` is its a-priori 1-sigma. ``heading0_rad`` is the fitted heading at ``t_anchor_s`` (the
@@ -74,14 +81,6 @@ class GyroBiasFit:
     bias_online: np.ndarray
     sigma_online: np.ndarray
     n_used_online: np.ndarray
-
-    @property
-    def n_used(self) -> int:
-        return self.screening.n_used
-
-    @property
-    def n_rejected(self) -> int:
-        return self.screening.n_rejected
 
     def bias_at(self, t_s, default: float = 0.0) -> np.ndarray:
         """The online bias in force at times ``t_s``, ``default`` before it is known."""

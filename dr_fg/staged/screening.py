@@ -58,6 +58,20 @@ class Screening:
         )
 
 
+class ScreenedFit:
+    """The sample counts of a fit that keeps its :class:`Screening` (as ``screening``)."""
+
+    screening: Screening
+
+    @property
+    def n_used(self) -> int:
+        return self.screening.n_used
+
+    @property
+    def n_rejected(self) -> int:
+        return self.screening.n_rejected
+
+
 def as_series(name: str, t_s, values) -> tuple[np.ndarray, np.ndarray]:
     """Times and values as float arrays; DataError unless 1-D, of one length, times finite and
     increasing."""
