@@ -9,9 +9,9 @@ constants. Inputs that are NaN/inf, a time step ``dt <= 0`` or a zero-length lin
 Key types
 ---------
 - pose ``X``: ``gtsam.Pose3`` holding ``R_enu_body = Rz(yaw) Ry(pitch) Rx(roll)`` and ``p_enu`` (m).
-- wheel-speed scale ``S`` (unitless), gyro yaw-rate bias ``B`` (rad/s), receiver clock drift
-  ``D = c*dtr_dot`` (m/s) and drift slope ``A`` (m/s^2): plain doubles (``values.insert(key, 1.0)``,
-  ``values.atDouble(key)``).
+- wheel-speed scale ``S`` (unitless), gyro yaw-rate bias ``B`` (rad/s), gyro scale correction ``G``
+  (unitless), receiver clock drift ``D = c*dtr_dot`` (m/s) and drift slope ``A`` (m/s^2): plain
+  doubles (``values.insert(key, 1.0)``, ``values.atDouble(key)``).
 
 Jacobians are w.r.t. gtsam's tangent spaces: Pose3 ``[omega, v]`` with ``R <- R Exp(omega)``,
 ``p <- p + R v`` (the wheel's retract is the exponential map), a double's tangent is its increment.
@@ -34,8 +34,9 @@ lever_arm_body_m=None, omega_body_radps=None)``
 ``wheel_speed_factor(X_i, X_j, S_i, distance_m, noise)``
     3 rows, m: ``e = R_i^T (p_j - p_i) - [S d_ij, 0, 0]``; lateral and vertical rows are the
     non-holonomic constraint.
-``gyro_propagation_factor(X_i, X_j, B_i, delta_yaw_rad, dt_s, noise)``
-    3 rows, rad: ``[wrap(yaw_j - yaw_i - (dpsi - B dt)), pitch_j - pitch_i, wrap(roll_j - roll_i)]``.
+``gyro_propagation_factor(X_i, X_j, B_i, delta_yaw_rad, dt_s, noise, scale_i=None)``
+    3 rows, rad: ``[wrap(yaw_j - yaw_i - ((1 + G) dpsi - B dt)), pitch_j - pitch_i, wrap(roll_j - roll_i)]``
+    with the gyro scale-factor correction ``G`` (key ``scale_i``; 0 without it).
 ``clock_drift_factor(D_i, D_j, A_i, dt_s, noise)``
     1 row, m/s: ``e = D_j - D_i - A_i dt``.
 

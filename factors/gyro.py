@@ -3,11 +3,12 @@
 With ``R_enu_body = Rz(yaw) Ry(pitch) Rx(roll)`` (yaw from east, counter-clockwise) the residual is, in
 radians (3 rows)::
 
-    e = [ wrap(yaw_j - yaw_i - (dpsi_ij - B dt_ij)),
+    e = [ wrap(yaw_j - yaw_i - ((1 + G) dpsi_ij - B dt_ij)),
           pitch_j - pitch_i,
           wrap(roll_j - roll_i) ]
 
-with ``dpsi_ij`` the integrated measured yaw rate (rad) and ``B`` the gyro yaw-rate bias (rad/s). Rows 1
+with ``dpsi_ij`` the integrated measured yaw rate (rad), ``B`` the gyro yaw-rate bias (rad/s) and ``G``
+the gyro's scale-factor correction (unitless; ``G = 0`` when the factor has no scale key). Rows 1
 and 2 hold roll and pitch change loosely, as the noise model sets. Jacobians are in gtsam's tangent
 spaces: Pose3 ``[omega, v]`` with ``R <- R Exp(omega)``; they are singular at pitch = +-90 deg, which a
 road vehicle does not reach.
@@ -59,11 +60,14 @@ class GyroMeasurement:
         Time from node i to node j, s (> 0).
     J_bias
         The bias Jacobian (3, 1), ``[dt, 0, 0]^T``.
+    J_scale
+        The scale-correction Jacobian (3, 1), ``[-dpsi, 0, 0]^T``.
     """
 
     delta_yaw_rad: float
     dt_s: float
     J_bias: np.ndarray
+    J_scale: np.ndarray
 
 
 def measurement(delta_yaw_rad: float, dt_s: float) -> GyroMeasurement:
@@ -77,12 +81,20 @@ def measurement(delta_yaw_rad: float, dt_s: float) -> GyroMeasurement:
     dpsi = _checks.finite_scalar("delta_yaw_rad", delta_yaw_rad)
     dt = _checks.positive_interval("dt_s", dt_s)
     return GyroMeasurement(
-        delta_yaw_rad=dpsi, dt_s=dt, J_bias=_checks.read_only(np.array([[dt], [0.0], [0.0]]))
+        delta_yaw_rad=dpsi,
+        dt_s=dt,
+        J_bias=_checks.read_only(np.array([[dt], [0.0], [0.0]])),
+        J_scale=_checks.read_only(np.array([[-dpsi], [0.0], [0.0]])),
     )
 
 
 def residual(
-    meas: GyroMeasurement, R_i: np.ndarray, R_j: np.ndarray, bias_radps: float, jacobians: bool = True
+    meas: GyroMeasurement,
+    R_i: np.ndarray,
+    R_j: np.ndarray,
+    bias_radps: float,
+    jacobians: bool = True,
+    scale_correction: float = 0.0,
 ):
     """Yaw, pitch and roll change from pose i to pose j minus the gyro's, with Jacobians.
 
@@ -96,6 +108,8 @@ def residual(
         Gyro yaw-rate bias B, rad/s.
     jacobians
         When False only the residual is computed and the Jacobians are returned as None.
+    scale_correction
+        Gyro scale-factor correction G (unitless); its Jacobian is ``meas.J_scale``.
 
     Returns
     -------
@@ -107,7 +121,7 @@ def residual(
     yaw_j, pitch_j, roll_j, a_j, b_j, c_j, d_j, f_j, g_j = _euler_zyx(R_j)
     e = np.array(
         [
-            _wrap(yaw_j - yaw_i - meas.delta_yaw_rad + bias_radps * meas.dt_s),
+            _wrap(yaw_j - yaw_i - (1.0 + scale_correction) * meas.delta_yaw_rad + bias_radps * meas.dt_s),
             pitch_j - pitch_i,
             _wrap(roll_j - roll_i),
         ]
@@ -132,9 +146,15 @@ def residual(
 
 
 def gyro_propagation_factor(
-    pose_i: int, pose_j: int, bias_i: int, delta_yaw_rad: float, dt_s: float, noise
+    pose_i: int,
+    pose_j: int,
+    bias_i: int,
+    delta_yaw_rad: float,
+    dt_s: float,
+    noise,
+    scale_i: int | None = None,
 ) -> gtsam.CustomFactor:
-    """Gyro propagation factor (3 rows, rad) on ``(X_i, X_j, B_i)``.
+    """Gyro propagation factor (3 rows, rad) on ``(X_i, X_j, B_i)``, or ``(X_i, X_j, B_i, G_i)``.
 
     Parameters
     ----------
@@ -148,23 +168,32 @@ def gyro_propagation_factor(
         Time from i to j, s.
     noise
         Any 3-dimensional gtsam noise model (rows: yaw, pitch, roll), robust ones included.
+    scale_i
+        Key of the gyro scale-factor correction G (a double, unitless), or None for G = 0.
 
     Raises
     ------
     ValueError
         On NaN/inf, ``dt_s <= 0``, bad keys or a noise model of the wrong dimension.
     """
-    keys = _checks.keys(("pose_i", pose_i), ("pose_j", pose_j), ("bias_i", bias_i))
+    named = [("pose_i", pose_i), ("pose_j", pose_j), ("bias_i", bias_i)]
+    if scale_i is not None:
+        named.append(("scale_i", scale_i))
+    keys = _checks.keys(*named)
     meas = measurement(delta_yaw_rad, dt_s)
     noise = _checks.noise_model(noise, 3)
-    ki, kj, kb = keys
+    ki, kj, kb = keys[:3]
+    kg = keys[3] if scale_i is not None else None
 
     def error(_factor, values, H):
         T_i = values.atPose3(ki).matrix()
         T_j = values.atPose3(kj).matrix()
-        e, J_i, J_j, J_b = residual(meas, T_i, T_j, values.atDouble(kb), H is not None)
+        g = 0.0 if kg is None else values.atDouble(kg)
+        e, J_i, J_j, J_b = residual(meas, T_i, T_j, values.atDouble(kb), H is not None, g)
         if H is not None:
             H[0], H[1], H[2] = J_i, J_j, J_b
+            if kg is not None:
+                H[3] = meas.J_scale
         return e
 
     return gtsam.CustomFactor(noise, keys, error)

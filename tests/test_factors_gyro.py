@@ -6,6 +6,7 @@ from functools import partial
 
 import gtsam
 import numpy as np
+import pytest
 from test_factors_tools import (
     N_STATES,
     assert_jacobians_match,
@@ -118,3 +119,69 @@ def test_a_full_turn_changes_nothing():
             A2, b2 = f.linearize(vals).jacobian()
             np.testing.assert_allclose(b2, b_vec, atol=1e-7)
             np.testing.assert_allclose(A2, A, atol=1e-8)
+
+
+G = 4
+
+
+def scaled_values(T_i, T_j, bias, g):
+    v = values_for(T_i, T_j, bias)
+    v.insert(G, g)
+    return v
+
+
+def scaled_residual(meas, T_i, T_j, bias, g, jacobians=True):
+    """The residual with its scale-correction Jacobian appended (``meas.J_scale``)."""
+    e, J_i, J_j, J_b = gyro.residual(
+        meas, T_i.rotation().matrix(), T_j.rotation().matrix(), bias, jacobians, g
+    )
+    return e, J_i, J_j, J_b, meas.J_scale if jacobians else None
+
+
+def test_scale_correction_jacobians_and_linearization():
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([0.001, 0.02, 0.02]))
+    rng = np.random.default_rng(6)
+    for T_i, T_j, b, dpsi, dt in states(6):
+        g = rng.normal(0.0, 0.02)
+        meas = gyro.measurement(dpsi, dt)
+
+        residual = partial(scaled_residual, meas)
+        e, J_i, J_j, J_b, J_g = residual(T_i, T_j, b, g)
+        assert_jacobians_match(residual, (T_i, T_j, b, g), (J_i, J_j, J_b, J_g))
+        f = factors.gyro_propagation_factor(XI, XJ, B, dpsi, dt, noise, scale_i=G)
+        assert_linearization_matches(f, scaled_values(T_i, T_j, b, g))
+
+
+def test_scale_correction_matches_scaled_rate_and_reduces_to_plain():
+    """Independent form: the yaw row is the yaw change minus (1 + G) dpsi - B dt; at G = 0 the 4-key
+    factor is the 3-key one, and a gyro reading 1 % high is explained exactly by G = 1/1.01 - 1."""
+    noise = gtsam.noiseModel.Unit.Create(3)
+    for T_i, T_j, b, dpsi, dt in states(7):
+        plain = factors.gyro_propagation_factor(XI, XJ, B, dpsi, dt, noise)
+        scaled = factors.gyro_propagation_factor(XI, XJ, B, dpsi, dt, noise, scale_i=G)
+        np.testing.assert_allclose(
+            scaled.unwhitenedError(scaled_values(T_i, T_j, b, 0.0)),
+            plain.unwhitenedError(values_for(T_i, T_j, b)),
+            atol=1e-12,
+        )
+        g = 0.013
+        yi, pi, ri = T_i.rotation().ypr()
+        yj, pj, rj = T_j.rotation().ypr()
+        np.testing.assert_allclose(
+            scaled.unwhitenedError(scaled_values(T_i, T_j, b, g)),
+            [wrap(yj - yi - ((1 + g) * dpsi - b * dt)), pj - pi, wrap(rj - ri)],
+            atol=1e-9,
+        )
+    yaw0, turn, dt = 3.0, 1.2, 0.5
+    T_i = gtsam.Pose3(gtsam.Rot3.Ypr(yaw0, 0.0, 0.0), np.zeros(3))
+    T_j = gtsam.Pose3(gtsam.Rot3.Ypr(yaw0 + turn, 0.0, 0.0), np.zeros(3))
+    f = factors.gyro_propagation_factor(XI, XJ, B, 1.01 * turn, dt, noise, scale_i=G)
+    np.testing.assert_allclose(f.unwhitenedError(scaled_values(T_i, T_j, 0.0, 1 / 1.01 - 1)), 0.0, atol=1e-12)
+    assert abs(f.unwhitenedError(scaled_values(T_i, T_j, 0.0, 0.0))[0]) > 0.01
+
+
+def test_scale_key_must_be_distinct():
+    noise = gtsam.noiseModel.Unit.Create(3)
+    for bad in (B, XI, -1):
+        with pytest.raises(ValueError):
+            factors.gyro_propagation_factor(XI, XJ, B, 0.1, 0.1, noise, scale_i=bad)

@@ -40,6 +40,7 @@ def test_recovers_wheel_scale_and_gyro_bias(open_sky, open_sky_run):  # noqa: F8
     late = open_sky_run.node_t_s > open_sky_run.node_t_s[0] + 30.0
     assert np.abs(series.wheel_scale[late] / open_sky.true_scale - 1.0).max() < 2e-3
     assert np.abs(series.gyro_bias_radps[late] - open_sky.true_bias_radps).max() < np.radians(0.01)
+    assert np.abs(series.gyro_scale_correction[late]).max() < 2e-3  # the simulated gyro has no scale error
     metrics = evaluate_trajectory(series.trajectory, reference_trajectory(open_sky.drive.reference))
     assert metrics["error_per_100m_m"] < 0.1
     assert metrics["heading_rms_deg"] < 0.2
@@ -106,3 +107,16 @@ def test_never_moving_drive_raises(open_sky):  # noqa: F811
     parked = dataclasses.replace(inputs, wheel_speed_mps=np.zeros_like(inputs.wheel_speed_mps))
     with pytest.raises(EstimationError, match="never moves"):
         OnlineSmoother(parked, CONFIG).run()
+
+
+def test_recovers_a_gyro_scale_error(open_sky):  # noqa: F811
+    """The same drive with the yaw rate read 1 % high (bias included): the graph's gyro scale correction
+    converges to 1/1.01 - 1 once the turns have been driven, and the trajectory stays as good."""
+    inputs = JointInputs.from_drive(open_sky.drive, open_sky.gnss, p0_enu_m=np.zeros(3), camera=False)
+    scaled = dataclasses.replace(inputs, yaw_rate_radps=1.01 * inputs.yaw_rate_radps)
+    res = OnlineSmoother(scaled, CONFIG).run()
+    series = NodeSeries.from_states(res.node_t_s, res.smoothed)
+    assert abs(series.gyro_scale_correction[-1] - (1 / 1.01 - 1)) < 2e-3
+    metrics = evaluate_trajectory(series.trajectory, reference_trajectory(open_sky.drive.reference))
+    assert metrics["error_per_100m_m"] < 0.1
+    assert metrics["heading_rms_deg"] < 0.2

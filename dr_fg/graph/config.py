@@ -81,14 +81,17 @@ class MotionConfig(_Frozen):
     segment_s: float = Field(
         1.0,
         gt=0.0,
-        description="The slowly varying states (wheel scale, gyro bias, drift slope) are one state per "
-        "segment of this length, shared by the nodes in it, with a random walk between segments. Per-node "
-        "random walks at 20 Hz would be stiffer than iSAM2's Cholesky factorisation tolerates next to "
-        "the loose priors.",
+        description="The slowly varying states (wheel scale, gyro bias and scale, drift slope) are one "
+        "state per segment of this length, shared by the nodes in it, with a random walk between "
+        "segments. Per-node random walks at 20 Hz would be stiffer than iSAM2's Cholesky factorisation "
+        "tolerates next to the loose priors.",
     )
     scale_walk_per_sqrt_s: float = Field(1e-4, gt=0.0, description="Wheel-scale random walk, 1/sqrt(s).")
     bias_walk_radps_per_sqrt_s: float = Field(
         5e-5, gt=0.0, description="Gyro-bias random walk, rad/s/sqrt(s)."
+    )
+    gyro_scale_walk_per_sqrt_s: float = Field(
+        1e-5, gt=0.0, description="Gyro scale-correction random walk, 1/sqrt(s)."
     )
     drift_noise_mps_per_sqrt_s: float = Field(
         0.01, gt=0.0, description="Clock-drift process noise about the linear model, m/s/sqrt(s)."
@@ -112,6 +115,12 @@ class PriorConfig(_Frozen):
     roll_pitch_sigma_deg: float = Field(2.0, gt=0.0, description="Around a level body.")
     scale_sigma: float = Field(0.05, gt=0.0, description="Wheel scale around 1.")
     bias_sigma_radps: float = Field(0.01, gt=0.0, description="Gyro bias around 0, rad/s.")
+    gyro_scale_sigma: float = Field(
+        0.02,
+        gt=0.0,
+        description="Gyro scale-factor correction around 0 (automotive yaw-rate sensors are within a "
+        "few per cent). Only turns observe it; on a straight drive it stays at its prior.",
+    )
     drift_sigma_mps: float = Field(5.0, gt=0.0, description="Clock drift around the initial estimate, m/s.")
     slope_sigma_mps2: float = Field(0.05, gt=0.0, description="Drift slope around 0, m/s^2.")
 

@@ -435,14 +435,14 @@ class OnlineSmoother:
         """Node ``k``'s current estimate, from the pending states or from the smoother."""
         m = self.nodes.segment[k]
         kx, kd = node_keys(k)
-        ks, kb, ka = segment_keys(m)
+        ks, kb, ka, kg = segment_keys(m)
         new, sm = self._new_values, self.smoother
 
         def double(key: int) -> float:
             return new.atDouble(key) if new.exists(key) else sm.calculateEstimateDouble(key)
 
         T = (new.atPose3(kx) if new.exists(kx) else sm.calculateEstimatePose3(kx)).matrix()
-        return NodeState(T[:3, :3], T[:3, 3], double(kd), double(ks), double(kb), double(ka))
+        return NodeState(T[:3, :3], T[:3, 3], double(kd), double(ks), double(kb), double(ka), double(kg))
 
     def _record(self, k: int) -> None:
         """Keep node ``k``'s estimate (and its segment's, overwritten by the segment's later nodes)."""
@@ -451,7 +451,7 @@ class OnlineSmoother:
         kx, kd = node_keys(k)
         self.values.insert(kx, pose3=gtsam.Pose3(gtsam.Rot3(state.R_enu_body), state.p_enu_m))
         self.values.insert(kd, c=state.drift_mps)
-        seg = (state.scale, state.bias_radps, state.slope_mps2)
+        seg = (state.scale, state.bias_radps, state.slope_mps2, state.gyro_scale)
         for key, v in zip(segment_keys(self.nodes.segment[k]), seg, strict=True):
             self.values.insert_or_assign(key, c=v)
 
@@ -477,9 +477,9 @@ def _fixed_lag(cfg: SmootherConfig, factorization: str) -> gtsam.IncrementalFixe
 
 
 def _thresholds(cfg: SmootherConfig) -> gtsam.ISAM2ThresholdMap:
-    """Relinearisation thresholds per state type. The bias and the drift slope enter every factor
-    linearly, so they never need it: their bound is finite but far above any step (an infinite bound
-    makes iSAM2 relinearise every variable at every update)."""
+    """Relinearisation thresholds per state type. The gyro bias and scale and the drift slope enter
+    every factor linearly, so they never need it: their bound is finite but far above any step (an
+    infinite bound makes iSAM2 relinearise every variable at every update)."""
     out = gtsam.ISAM2ThresholdMap()
     rot, pos = cfg.relinearize_rotation_rad, cfg.relinearize_position_m
     for symbol, limit in (
@@ -488,6 +488,7 @@ def _thresholds(cfg: SmootherConfig) -> gtsam.ISAM2ThresholdMap:
         ("d", [cfg.relinearize_drift_mps]),
         ("b", [1e3]),
         ("a", [1e3]),
+        ("g", [1e3]),
         ("l", [cfg.relinearize_landmark_m] * 3),
     ):
         out.insert((symbol, np.array(limit, dtype=float)))

@@ -19,6 +19,7 @@ class NodeSeries:
     t_s: np.ndarray
     wheel_scale: np.ndarray
     gyro_bias_radps: np.ndarray
+    gyro_scale_correction: np.ndarray
     clock_drift_mps: np.ndarray
     clock_drift_slope_mps2: np.ndarray
     trajectory: Trajectory
@@ -33,6 +34,7 @@ class NodeSeries:
             t_s=np.asarray(t_s, dtype=float),
             wheel_scale=col("scale"),
             gyro_bias_radps=col("bias_radps"),
+            gyro_scale_correction=col("gyro_scale"),
             clock_drift_mps=col("drift_mps"),
             clock_drift_slope_mps2=col("slope_mps2"),
             trajectory=Trajectory(np.asarray(t_s, dtype=float), p, R),
@@ -50,6 +52,7 @@ class NodeSeries:
             "t_s": self.t_s,
             "wheel_scale": self.wheel_scale,
             "gyro_bias_radps": self.gyro_bias_radps,
+            "gyro_scale_correction": self.gyro_scale_correction,
             "clock_drift_mps": self.clock_drift_mps,
             "clock_drift_slope_mps2": self.clock_drift_slope_mps2,
         }

@@ -26,7 +26,13 @@ from dr_fg.trajectory import Trajectory
 
 GNSS_SERIES_FILE = "gnss.npz"
 VO_TRACKS_FILE = "vo_tracks.npz"
-STATE_FIELDS = ("wheel_scale", "gyro_bias_radps", "clock_drift_mps", "clock_drift_slope_mps2")
+STATE_FIELDS = (
+    "wheel_scale",
+    "gyro_bias_radps",
+    "gyro_scale_correction",
+    "clock_drift_mps",
+    "clock_drift_slope_mps2",
+)
 """The optional per-epoch series of ``states_<name>.npz`` (beside its time column ``t_s``)."""
 _FILTERED_KEYS = {
     "filtered_t_s": (("M",), "f"),
@@ -95,8 +101,9 @@ class GnssSeries:
 class MethodStates:
     """Sensor states one estimator estimated, at times ``t_s`` (K,) in GPS seconds.
 
-    ``series`` maps a name of :data:`STATE_FIELDS` (wheel scale, gyro bias in rad/s, receiver clock drift
-    ``c * dtr_dot`` in m/s, its slope in m/s^2) to a (K,) array; only the states it estimates.
+    ``series`` maps a name of :data:`STATE_FIELDS` (wheel scale, gyro bias in rad/s, gyro scale
+    correction, receiver clock drift ``c * dtr_dot`` in m/s, its slope in m/s^2) to a (K,) array; only
+    the states it estimates.
     """
 
     t_s: np.ndarray

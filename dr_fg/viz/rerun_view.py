@@ -64,6 +64,7 @@ SKY_RINGS_DEG = (0.0, 30.0, 60.0)
 _STATE_PLOTS = (
     ("wheel_scale", "wheel_scale", 1.0, "-"),
     ("gyro_bias", "gyro_bias_radps", 180.0 / np.pi, "deg/s"),
+    ("gyro_scale_correction", "gyro_scale_correction", 100.0, "%"),
     ("clock_drift", "clock_drift_mps", 1.0, "m/s"),
     ("clock_drift_slope", "clock_drift_slope_mps2", 1.0, "m/s^2"),
 )
