@@ -237,7 +237,14 @@ class BatchConfig(_Frozen):
         "robust Doppler weights make the cost creep down by ~1e-5 per iteration: on a 6 km drive 1e-6 ran "
         "all 30 iterations (246 s) for 0.1 % of cost and 0.001 m per 100 m, 1e-4 stopped after 3 (26 s).",
     )
-    absolute_tolerance: float = Field(1e-6, ge=0.0, description="... or by less than this.")
+    absolute_tolerance: float = Field(
+        2.0,
+        ge=0.0,
+        description="... or by less than this, in cost units (half the whitened squared error). A step "
+        "that lowers chi^2 by less than 4 moves the states by well under two standard deviations of one "
+        "degree of freedom; unlike the relative test it does not depend on the drive's length (a 1 km "
+        "demo drive otherwise ran a fourth iteration for a cost change of 1.8 in 3949).",
+    )
     lambda_initial: float = Field(1e-5, gt=0.0, description="Initial damping.")
     lambda_factor: float = Field(10.0, gt=1.0, description="Damping is multiplied / divided by this.")
     lambda_max: float = Field(1e8, gt=0.0, description="Give up an iteration's trials beyond this damping.")
