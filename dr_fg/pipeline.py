@@ -129,15 +129,7 @@ class RunContext:
 
     def conventional_fixes(self):
         """Conventional Doppler headings that pass the acceptance tests (the same set calibrates)."""
-        v = self.gnss.velocity
-        return staged.conventional_fixes(
-            v.t_gps_s,
-            v.heading_rad,
-            v.speed_mps,
-            v.valid,
-            config=self.config.conventional,
-            quality=staged.velocity_quality(v, self.gnss.R_ecef_enu),
-        )
+        return accepted_conventional(self.gnss, self.config)[0]
 
     def vo(self):
         if "vo" not in self._cache:
@@ -149,6 +141,17 @@ class RunContext:
         return Trajectory(res.t_s, res.p_enu_m, res.R_enu_body)
 
 
+def accepted_conventional(gnss: GnssProducts, config: RunConfig):
+    """The conventional Doppler fixes with the run's acceptance applied, and their quality figures:
+    ``(HeadingFixes, FixQuality)``."""
+    v = gnss.velocity
+    quality = staged.velocity_quality(v, gnss.R_ecef_enu)
+    fixes = staged.conventional_fixes(
+        v.t_gps_s, v.heading_rad, v.speed_mps, v.valid, config=config.conventional, quality=quality
+    )
+    return fixes, quality
+
+
 def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibration:
     """Online wheel-scale and gyro-bias fits against the conventional Doppler speed and heading
     (paper 3.3, 3.4), evaluated at the CAN times. Only fixes that pass the conventional acceptance
@@ -156,10 +159,8 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     (zero wheel speed). Before the first estimate, ``config.calibration_start`` applies. Where the
     references do not suffice, the scale stays 1 and the bias 0, and the diagnostics say so."""
     v, can = gnss.velocity, drive.can
-    quality = staged.velocity_quality(v, gnss.R_ecef_enu)
-    use = staged.conventional_fixes(
-        v.t_gps_s, v.heading_rad, v.speed_mps, v.valid, config=config.conventional, quality=quality
-    ).usable()
+    fixes, quality = accepted_conventional(gnss, config)
+    use = fixes.usable()
     speed = np.where(use, v.speed_mps, np.nan)
     heading = np.where(use, v.heading_rad, np.nan)
     diagnostics: dict = {

@@ -51,7 +51,8 @@ def test_first_fix_is_the_track_at_its_first_own_epoch(canyon):
     """The default start: the track at the first epoch that is not merely held (here a real fix), within
     the canyon's single-point error of the true start."""
     rx = receiver_positions(canyon.gnss, canyon.ephemerides)
-    first = int(np.flatnonzero(rx.source != 2)[0])
+    _, _, valid = single_point_positions(canyon.gnss, canyon.ephemerides)
+    first = int(np.flatnonzero(valid)[0])  # the first epoch with 4 pseudoranges, found independently
     p0 = rx.first_fix_enu_m(canyon.origin)
     np.testing.assert_allclose(p0, ecef_to_enu(rx.pos_ecef_m[first], canyon.origin))
     assert np.linalg.norm(p0[:2] - _truth_at_epochs(canyon)[first, :2]) < 30.0

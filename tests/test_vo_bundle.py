@@ -85,16 +85,23 @@ def test_first_pose_is_the_given_initial_pose_and_statistics_are_sane(solved):
     assert ba.stats.n_reinitialisations == 0
 
 
-def test_unconnected_keyframe_restarts_the_window_at_the_wheel_propagated_pose():
+def straight_bundle(n_poses: int, n_keyframes: int, n_points: int):
+    """A bundle after ``n_keyframes`` keyframes 0.7 m apart along a straight street, with the true poses
+    (``n_poses``), the street points and the generator that observed them."""
     rng = np.random.default_rng(3)
-    s = np.arange(6) * 0.7
+    s = np.arange(n_poses) * 0.7
     p, yaw = curved_path(s, 100.0, 10.0, 0.0)
     T = body_poses(p, yaw)
-    pts = street_points(rng, s[-1], 400)
+    pts = street_points(rng, s[-1], n_points)
     ba = SlidingWindowBundle(K, T_BODY_CAMERA, T[0])
-    for k in range(5):
+    for k in range(n_keyframes):
         ids, px = observe(T[k], pts, rng, 0.5)
         ba.add_keyframe(k, ids, px, s[k] - s[k - 1] if k else 0.0)
+    return ba, T, pts, rng
+
+
+def test_unconnected_keyframe_restarts_the_window_at_the_wheel_propagated_pose():
+    ba, T, pts, rng = straight_bundle(6, 5, 400)
     ids, px = observe(T[5], pts, rng, 0.5)
     assert ba.add_keyframe(5, ids + 10_000, px, 0.7) == "reinit"
     _, T_est = ba.keyframe_poses()
@@ -120,17 +127,8 @@ def test_triangulation_and_projection_agree_with_gtsam():
 
 @pytest.fixture()
 def straight_window():
-    """A bundle after five keyframes 0.7 m apart along a straight street, the true poses (8) and points."""
-    rng = np.random.default_rng(3)
-    s = np.arange(8) * 0.7
-    p, yaw = curved_path(s, 100.0, 10.0, 0.0)
-    T = body_poses(p, yaw)
-    pts = street_points(rng, s[-1], 500)
-    ba = SlidingWindowBundle(K, T_BODY_CAMERA, T[0])
-    for k in range(6):
-        ids, px = observe(T[k], pts, rng, 0.5)
-        ba.add_keyframe(k, ids, px, s[k] - s[k - 1] if k else 0.0)
-    return ba, T, pts, rng
+    """Six keyframes of eight true poses, 500 street points."""
+    return straight_bundle(8, 6, 500)
 
 
 def test_located_frame_that_contradicts_the_wheel_is_rejected_and_counted(straight_window):

@@ -242,8 +242,9 @@ class BatchConfig(_Frozen):
         ge=0.0,
         description="... or by less than this, in cost units (half the whitened squared error). A step "
         "that lowers chi^2 by less than 4 moves the states by well under two standard deviations of one "
-        "degree of freedom; unlike the relative test it does not depend on the drive's length (a 1 km "
-        "demo drive otherwise ran a fourth iteration for a cost change of 1.8 in 3949).",
+        "degree of freedom; unlike the relative test it does not depend on the drive's length (on a "
+        "simulated 1 km drive a fourth iteration otherwise followed a third that lowered the cost by 1.8 "
+        "of 3949).",
     )
     lambda_initial: float = Field(1e-5, gt=0.0, description="Initial damping.")
     lambda_factor: float = Field(10.0, gt=1.0, description="Damping is multiplied / divided by this.")

@@ -8,7 +8,8 @@ of ``window_s`` seconds. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` a
    ``phi_t`` whose times fall inside the block, with ``theta_t`` the *uncorrected* relative yaw
    interpolated at ``t``. Where the headings carry a sigma the mean is weighted by ``1 / sigma^2``: a
    TC window left with three satellites after its exclusions has a sigma several times that of the
-   windows around it, and is then typically the one a reflected signal biased. A block without an
+   windows around it, and is then likely the one a reflected signal biased (on the demo drive at 9 s:
+   3 deg off with sigma 0.6 deg, beside windows of sigma 0.17 deg). A block without an
    accepted heading keeps the previous block's ``delta``
    (``initial_offset_rad`` before the first one). The sign makes the corrected yaw agree with ``phi``.
 2. Attitudes get the yaw added on the left, ``R~_k = Rz(delta_j) R_k`` (pitch and roll unchanged).
