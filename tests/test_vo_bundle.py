@@ -11,6 +11,7 @@ from dr_fg.frames import rot_zyx
 from dr_fg.vo import geometry
 from dr_fg.vo.bundle import SlidingWindowBundle, propagate
 from dr_fg.vo.config import BundleConfig
+from dr_fg.vo.motion_prior import displacement_error_m, rotation_deg
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 W, H = 640, 480
@@ -139,12 +140,36 @@ def test_located_frame_that_contradicts_the_wheel_is_rejected_and_counted(straig
     assert np.linalg.norm(T_loc[:3, 3] - T[6][:3, 3]) < 0.05
     assert ba.stats.n_rejected_pnp == n0
     # Seen from 1 m to the side of where 0.7 m of wheel travel puts the car: PnP finds that pose
-    # (it is what the pixels say), and the wheel prior rejects it.
+    # (it is what the pixels say), the wheel prior rejects it, and so it does the rotation solved again
+    # from the wheel path (half of the landmarks no longer reproject).
     T_side = T[6].copy()
     T_side[:3, 3] += T[6][:3, 1]
     ids, px = observe(T_side, pts, rng, 0.5)
     assert ba.locate(ids, px, 0.7) is None
     assert ba.stats.n_rejected_pnp == n0 + 1
+
+
+def test_a_located_frame_pushed_along_by_a_focal_length_error_goes_on_the_wheel_path(straight_window):
+    """The frame's pixels scaled by 1.01 about the principal point (what a 1 % longer focal length
+    shows): PnP explains the zoom by moving the camera forward by about 1 % of the landmark depth,
+    which misses the 0.7 m of wheel travel by more than the prior's 0.1 m. Its rotation is right, so
+    the pose is kept on the wheel path with the rotation solved from there, and counted; before, it was
+    rejected and the frame interpolated (in a corner, keyframes then started without any turn)."""
+    ba, T, pts, rng = straight_window
+    n_rejected, n_placed = ba.stats.n_rejected_pnp, ba.stats.n_wheel_placed
+    ids, px = observe(T[6], pts, rng, 0.5)
+    px = K[:2, 2] + 1.01 * (px - K[:2, 2])
+    inside = (px[:, 0] > 0) & (px[:, 0] < W) & (px[:, 1] > 0) & (px[:, 1] < H)
+    ids, px = ids[inside], px[inside]
+    T_pnp, _, _ = ba._pnp(ids, px)
+    assert np.linalg.norm(T_pnp[:3, 3] - T[6][:3, 3]) > 0.15  # the zoom moved PnP's camera
+    T_loc = ba.locate(ids, px, 0.7)
+    assert T_loc is not None
+    assert (ba.stats.n_rejected_pnp, ba.stats.n_wheel_placed) == (n_rejected, n_placed + 1)
+    _, T_est = ba.keyframe_poses()
+    assert displacement_error_m(T_est[5], T_loc, 0.7) < 1e-9
+    assert rotation_deg(T[6], T_loc) < 0.2
+    assert np.linalg.norm(T_loc[:3, 3] - T[6][:3, 3]) < 0.05
 
 
 def test_impossible_keyframe_motion_is_rejected_at_every_stage_and_counted(straight_window):

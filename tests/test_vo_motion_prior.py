@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 from test_vo_scenes import body_poses
 
 from dr_fg.vo.config import BundleConfig
-from dr_fg.vo.motion_prior import disagrees, displacement_error_m, rotation_deg
+from dr_fg.vo.geometry import rotation_aligning
+from dr_fg.vo.motion_prior import disagrees, displacement_error_m, on_wheel_path, rotation_deg
 
 CONFIG = BundleConfig()  # 0.1 m or 10 % of the distance; 3 deg + 12 deg per metre
 
@@ -55,3 +57,30 @@ def test_tolerances_at_a_stop_and_the_slack_factor():
     d = np.zeros(2)
     np.testing.assert_array_equal(disagrees(T[[0, 0]], T[[1, 2]], d, CONFIG), [False, True])
     np.testing.assert_array_equal(disagrees(T[[0, 0]], T[[1, 2]], d, CONFIG, slack=2.0), [False, False])
+
+
+def test_on_wheel_path_keeps_the_attitude_and_takes_the_wheel_displacement():
+    a, b = on_circle(12.0, np.array([0.0, 1.5]))
+    b_off = b.copy()
+    b_off[:3, 3] += [0.3, -0.2, 0.1]  # a biased visual position
+    placed = on_wheel_path(a, b_off, 1.5)
+    np.testing.assert_array_equal(placed[:3, :3], b[:3, :3])
+    # On a circle the chord of 1.5 m of arc is 1.5 m along the mean x axis, less the chord shortening
+    chord = 2 * 12.0 * np.sin(1.5 / 24.0)
+    np.testing.assert_allclose(on_wheel_path(a, b_off, chord)[:3, 3], b[:3, 3], atol=1e-12)
+    assert displacement_error_m(a, placed, 1.5) < 1e-12
+    assert displacement_error_m(a, on_wheel_path(a, b_off, -0.7), -0.7) < 1e-12  # reversing
+
+
+def test_rotation_aligning_bearings_matches_scipy_and_recovers_an_exact_rotation():
+    rng = np.random.default_rng(4)
+    R = Rotation.from_rotvec(rng.normal(0, 0.5, 3)).as_matrix()
+    a = rng.normal(size=(40, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    np.testing.assert_allclose(rotation_aligning(a, a @ R.T), R, atol=1e-12)
+    noisy = a @ R.T + rng.normal(0, 0.01, a.shape)
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    scipy_R = Rotation.align_vectors(noisy, a)[0].as_matrix()
+    np.testing.assert_allclose(rotation_aligning(a, noisy), scipy_R, atol=1e-9)
+    # two bearings related by a reflection only: the result is still a proper rotation
+    assert np.linalg.det(rotation_aligning(a[:2], -a[:2])) == pytest.approx(1.0)

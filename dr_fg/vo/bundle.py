@@ -33,13 +33,17 @@ from gtsam.symbol_shorthand import L, X
 
 from dr_fg.vo import geometry
 from dr_fg.vo.config import BundleConfig
-from dr_fg.vo.motion_prior import disagrees
+from dr_fg.vo.motion_prior import disagrees, misses_wheel, on_wheel_path, turns_too_far
 
 GAUGE_SIGMA = 1e-6  # rad and m: the oldest window pose is held fixed
 TWO_VIEW_RANSAC_PX = 1.0  # Sampson threshold of the start-up essential matrix, undistorted pixels
 # An adjustment may move a pose that sat near the motion-prior tolerance slightly past it; only a move
 # past this multiple of the tolerance is taken as divergence.
 OPTIMISATION_PRIOR_SLACK = 2.0
+# A PnP pose moved onto the wheel path keeps this fraction of its supporting landmarks within the
+# reprojection threshold when only a calibration bias had moved it (measured >= 0.88 with a focal length
+# 0.5 % off), and about half when the images really were taken elsewhere.
+WHEEL_PLACED_SUPPORT = 0.75
 
 
 @dataclass
@@ -68,6 +72,8 @@ class BundleStatistics:
     ``n_rejected_two_view`` essential-matrix poses that were found but rejected: too few landmarks in
     front of the camera within the reprojection threshold, or a contradiction of the motion prior.
     ``n_rejected_optimisations`` counts optimisations whose result was discarded for contradicting it.
+    ``n_wheel_placed`` counts PnP poses whose position missed the wheel displacement while their rotation
+    was plausible: they were moved onto the wheel path and their rotation solved again from there.
     """
 
     frame_index: list[int] = field(default_factory=list)
@@ -81,6 +87,7 @@ class BundleStatistics:
     n_rejected_pnp: int = 0
     n_rejected_two_view: int = 0
     n_rejected_optimisations: int = 0
+    n_wheel_placed: int = 0
 
     @property
     def n_reinitialisations(self) -> int:
@@ -242,24 +249,59 @@ class SlidingWindowBundle:
     def _accepted_pnp(
         self, ids: np.ndarray, px: np.ndarray, T_ref: np.ndarray, wheel_distance_m: float
     ) -> np.ndarray | None:
-        """PnP pose that is supported by enough landmarks and agrees with the motion prior from ``T_ref``;
-        None when too few landmarks are seen, or when rejected (counted)."""
-        T, n_support = self._pnp(ids, px)
+        """PnP pose that is supported by enough landmarks and agrees with the motion prior from ``T_ref``.
+
+        A pose that turns plausibly but whose position misses the wheel displacement is moved onto the
+        wheel path and its rotation solved again from there (counted in ``stats.n_wheel_placed``): a
+        focal length a fraction of a percent off biases PnP positions by that fraction of the landmark
+        depth, tens of centimetres, and rejecting such poses in a corner starts keyframes at the
+        wheel-propagated pose without any turn. None when too few landmarks are seen, or when rejected
+        (counted in ``stats.n_rejected_pnp``).
+        """
+        T, obj, img = self._pnp(ids, px)
         if T is None:
             return None
-        if n_support < self.config.pnp_min_points or disagrees(T_ref, T, wheel_distance_m, self.config):
-            self.stats.n_rejected_pnp += 1
-            return None
-        return T
+        d = wheel_distance_m
+        if len(obj) >= self.config.pnp_min_points and not turns_too_far(T_ref, T, d, self.config):
+            if not misses_wheel(T_ref, T, d, self.config):
+                return T
+            T = self._rotation_on_wheel_path(T_ref, T, d, obj, img)
+            n_kept = np.count_nonzero(self._supports(T, obj, img))
+            enough = max(self.config.pnp_min_points, WHEEL_PLACED_SUPPORT * len(obj))
+            if n_kept >= enough and not turns_too_far(T_ref, T, d, self.config):
+                self.stats.n_wheel_placed += 1
+                return T
+        self.stats.n_rejected_pnp += 1
+        return None
 
-    def _pnp(self, ids: np.ndarray, px: np.ndarray) -> tuple[np.ndarray | None, int]:
-        """RANSAC PnP against the known landmarks, refined on its inliers: the body pose and how many
-        landmarks lie in front of it within the reprojection threshold; (None, 0) when too few landmarks
-        are seen or RANSAC finds nothing."""
+    def _rotation_on_wheel_path(
+        self, T_ref: np.ndarray, T: np.ndarray, wheel_distance_m: float, obj: np.ndarray, img: np.ndarray
+    ) -> np.ndarray:
+        """Body pose on the wheel path from ``T_ref`` whose attitude best aligns the bearings of the
+        landmarks ``obj`` (S, 3) from its camera centre with those of their pixels ``img`` (S, 2). The
+        path's direction depends on the attitude, so the two are solved in turn (three rounds: the
+        direction changes by the small rotation update only)."""
+        rays = geometry.bearings(self.K, img)
+        for _ in range(3):
+            T = on_wheel_path(T_ref, T, wheel_distance_m)
+            centre = (T @ self.T_body_camera)[:3, 3]
+            to_points = obj - centre
+            to_points /= np.linalg.norm(to_points, axis=1, keepdims=True)
+            R_cw = geometry.rotation_aligning(to_points, rays)
+            T_wc = np.eye(4)
+            T_wc[:3, :3], T_wc[:3, 3] = R_cw.T, centre
+            T = T_wc @ self._T_camera_body
+        return on_wheel_path(T_ref, T, wheel_distance_m)
+
+    def _pnp(self, ids: np.ndarray, px: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """RANSAC PnP against the known landmarks, refined on its inliers: the body pose and the landmarks
+        (S, 3) and pixels (S, 2) that support it (in front of the camera, within the reprojection
+        threshold); None and empty arrays when too few landmarks are seen or RANSAC finds nothing."""
         cfg = self.config
+        none = None, np.zeros((0, 3)), np.zeros((0, 2))
         known = np.array([i in self._landmarks for i in ids.tolist()], dtype=bool)
         if known.sum() < cfg.pnp_min_points:
-            return None, 0
+            return none
         obj = np.stack([self._landmarks[i] for i in ids[known].tolist()])
         img = px[known]
         # No extrinsic guess: seeded iterative PnP can settle on a mirrored pose with the points behind
@@ -275,18 +317,24 @@ class SlidingWindowBundle:
             flags=cv2.SOLVEPNP_SQPNP,
         )
         if not ok or inliers is None or len(inliers) < cfg.pnp_min_points:
-            return None, 0
+            return none
         inl = inliers[:, 0]
         rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.K, None, rvec, tvec)
         T_cw = np.eye(4)
         T_cw[:3, :3] = cv2.Rodrigues(rvec)[0]
         T_cw[:3, 3] = tvec[:, 0]
-        # OpenCV's inlier test ignores which side of the camera a point lies on; count only points in
-        # front (project() gives NaN behind).
+        T = geometry.invert(T_cw) @ self._T_camera_body
+        support = self._supports(T, obj, img)
+        return T, obj[support], img[support]
+
+    def _supports(self, T_world_body: np.ndarray, obj: np.ndarray, img: np.ndarray) -> np.ndarray:
+        """Which landmarks (S, 3) project within the reprojection threshold of their pixels (S, 2) from
+        the body pose, in front of the camera. OpenCV's PnP inlier test ignores which side of the camera
+        a point lies on (project() gives NaN behind)."""
+        T_cw = self._T_camera_world(T_world_body)
         pc = geometry.to_camera(np.repeat(T_cw[None], len(obj), axis=0), obj)
         err = np.linalg.norm(geometry.project(self.K, pc) - img, axis=1)
-        n_support = int(np.sum((err <= cfg.max_reprojection_px) & (pc[:, 2] > cfg.min_depth_m)))
-        return geometry.invert(T_cw) @ self._T_camera_body, n_support
+        return (err <= self.config.max_reprojection_px) & (pc[:, 2] > self.config.min_depth_m)
 
     def _two_view(self, prev: _Keyframe, ids: np.ndarray, px: np.ndarray, wheel_distance_m: float):
         common, ia, ib = np.intersect1d(prev.ids, ids, assume_unique=True, return_indices=True)

@@ -83,7 +83,12 @@ class BundleConfig(BaseModel):
     pixel_sigma_px: float = Field(1.0, gt=0.0, description="Reprojection noise, pixels.")
     huber_k: float = Field(1.345, gt=0.0, description="Huber threshold on the whitened reprojection error.")
     wheel_sigma_ratio: float = Field(
-        0.01, gt=0.0, description="Wheel-distance noise as a fraction of the distance between keyframes."
+        0.002,
+        gt=0.0,
+        description="Wheel-distance noise as a fraction of the distance between keyframes: the calibrated "
+        "wheel scale is good to about 0.1-0.2 %. With 1 % the images set the scale between keyframes and "
+        "the VO ran 0.1-0.15 % long against the wheel; 0.2 % lowered vo+gps-tc's error per 100 m on all "
+        "five simulated seeds (mean 0.179 -> 0.164 m).",
     )
     wheel_sigma_floor_m: float = Field(0.005, gt=0.0, description="Wheel-distance noise floor, m.")
     min_keyframe_distance_m: float = Field(

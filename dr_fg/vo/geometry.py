@@ -44,6 +44,14 @@ def bearings(K: np.ndarray, px: np.ndarray) -> np.ndarray:
     return b / np.linalg.norm(b, axis=1, keepdims=True)
 
 
+def rotation_aligning(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation R (3, 3) minimising sum |R a_i - b_i|^2 over unit vectors a, b (N, 3), N >= 2 and not
+    all parallel (Kabsch / Wahba, by SVD)."""
+    U, _, Vt = np.linalg.svd(a.T @ b)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    return Vt.T @ D @ U.T
+
+
 def triangulate_two_view(
     K: np.ndarray,
     T_camera_world_a: np.ndarray,

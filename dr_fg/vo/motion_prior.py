@@ -35,6 +35,43 @@ def rotation_deg(T_world_body_a: np.ndarray, T_world_body_b: np.ndarray) -> np.n
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
+def on_wheel_path(T_world_body_a: np.ndarray, T_world_body_b: np.ndarray, distance_m: float) -> np.ndarray:
+    """Pose (4, 4) with b's attitude at the wheel displacement from a: ``distance_m`` (signed, m) along
+    the mean body x axis of a and b."""
+    x = T_world_body_a[:3, 0] + T_world_body_b[:3, 0]
+    out = T_world_body_b.copy()
+    out[:3, 3] = T_world_body_a[:3, 3] + distance_m * x / np.linalg.norm(x)
+    return out
+
+
+def turns_too_far(
+    T_world_body_a: np.ndarray,
+    T_world_body_b: np.ndarray,
+    distance_m,
+    config: BundleConfig,
+    slack: float = 1.0,
+) -> np.ndarray:
+    """True (...,) where the attitude turns from a to b by more than ``slack * (prior_rotation_floor_deg +
+    prior_turn_deg_per_m * |d|)``: more than the tightest turning circle allows over the wheel distance."""
+    d = np.abs(np.asarray(distance_m, dtype=float))
+    tol_deg = slack * (config.prior_rotation_floor_deg + config.prior_turn_deg_per_m * d)
+    return ~(rotation_deg(T_world_body_a, T_world_body_b) <= tol_deg)
+
+
+def misses_wheel(
+    T_world_body_a: np.ndarray,
+    T_world_body_b: np.ndarray,
+    distance_m,
+    config: BundleConfig,
+    slack: float = 1.0,
+) -> np.ndarray:
+    """True (...,) where the displacement a -> b misses the wheel displacement by more than ``slack *
+    max(prior_distance_floor_m, prior_distance_ratio * |d|)``."""
+    d = np.abs(np.asarray(distance_m, dtype=float))
+    tol_m = slack * np.maximum(config.prior_distance_floor_m, config.prior_distance_ratio * d)
+    return ~(displacement_error_m(T_world_body_a, T_world_body_b, distance_m) <= tol_m)
+
+
 def disagrees(
     T_world_body_a: np.ndarray,
     T_world_body_b: np.ndarray,
@@ -46,8 +83,5 @@ def disagrees(
     displacement misses the wheel displacement by more than ``slack * max(prior_distance_floor_m,
     prior_distance_ratio * |d|)``, or its attitude turns by more than ``slack *
     (prior_rotation_floor_deg + prior_turn_deg_per_m * |d|)``."""
-    d = np.abs(np.asarray(distance_m, dtype=float))
-    tol_m = slack * np.maximum(config.prior_distance_floor_m, config.prior_distance_ratio * d)
-    tol_deg = slack * (config.prior_rotation_floor_deg + config.prior_turn_deg_per_m * d)
-    err = displacement_error_m(T_world_body_a, T_world_body_b, distance_m)
-    return ~(err <= tol_m) | ~(rotation_deg(T_world_body_a, T_world_body_b) <= tol_deg)
+    args = (T_world_body_a, T_world_body_b, distance_m, config, slack)
+    return misses_wheel(*args) | turns_too_far(*args)
