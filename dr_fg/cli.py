@@ -108,6 +108,9 @@ def simulate(
     trajectory: Annotated[Path | None, typer.Option(help="Drive along this trajectory file.")] = None,
     nav: Annotated[Path | None, typer.Option(help="Real RINEX nav file instead of the nominal one.")] = None,
     no_camera: Annotated[bool, typer.Option("--no-camera", help="Skip rendering images.")] = False,
+    camera_focal_error: Annotated[
+        float, typer.Option(help="Focal-length calibration error written to dataset.toml (0.005: 0.5 %).")
+    ] = 0.0,
 ) -> None:
     """Simulate an urban-canyon drive in the dr-fg/1 format."""
     from dr_fg.sim import simulate as run_simulation
@@ -121,6 +124,7 @@ def simulate(
         trajectory=trajectory,
         nav=nav,
         camera=not no_camera,
+        camera_focal_error=camera_focal_error,
     )
     typer.echo(f"wrote {path}")
 

@@ -3,14 +3,18 @@ poses (epipolar geometry)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
 
+from dr_fg.errors import ConfigError
 from dr_fg.sim.camera import CameraParams, calibration
 from dr_fg.sim.drive import generate
 from dr_fg.sim.render import Renderer
 from dr_fg.sim.scenarios import scenario
+from dr_fg.sim.writer import _dataset_toml
 
 
 def test_calibration_scales_with_the_image():
@@ -61,3 +65,18 @@ def test_frames_are_trackable_and_match_the_truth_poses(drive_and_renderer):
         d = _epipolar_px(K, track.R_enu_camera[i], track.p_enu_camera_m[i], track.R_enu_camera[i + 1],
                          track.p_enu_camera_m[i + 1], corners[ok, 0], fwd[ok, 0])
         assert np.median(d) < 0.5
+
+
+def test_a_focal_length_error_reaches_only_the_written_calibration(drive_and_renderer):
+    sim, _ = drive_and_renderer
+    rendered = sim.camera.calibration
+    miscalibrated = dataclasses.replace(sim.scenario, camera=CameraParams(focal_error=0.005))
+    off = dataclasses.replace(sim, scenario=miscalibrated)
+    written = _dataset_toml(off)["camera"]
+    assert written["fx"] == pytest.approx(1.005 * rendered.fx, rel=1e-12)
+    assert written["fy"] == pytest.approx(1.005 * rendered.fy, rel=1e-12)
+    assert (written["cx"], written["cy"], written["width"]) == (rendered.cx, rendered.cy, rendered.width)
+    assert _dataset_toml(sim)["camera"]["fx"] == rendered.fx  # exact by default
+    assert scenario("shinjuku", camera_focal_error=-0.004).camera.focal_error == -0.004
+    with pytest.raises(ConfigError, match="camera_focal_error"):
+        scenario("shinjuku", camera_focal_error=0.2)

@@ -17,7 +17,7 @@ DEMO_CAMERA_SCALE = 0.5
 
 def simulate(scenario: str, out_dir: str | Path, *, seed: int = 0, length_m: float | None = None,
              camera_scale: float = 1.0, trajectory: str | Path | None = None, nav: str | Path | None = None,
-             camera: bool = True) -> Path:
+             camera: bool = True, camera_focal_error: float = 0.0) -> Path:
     """Simulate one drive and write it as a ``dr-fg/1`` folder.
 
     Parameters
@@ -39,6 +39,9 @@ def simulate(scenario: str, out_dir: str | Path, *, seed: int = 0, length_m: flo
         A RINEX broadcast navigation file to use instead of the packaged nominal constellation.
     camera
         Render camera frames (False: GNSS, CAN and reference only).
+    camera_focal_error
+        Calibration error of the written focal length: ``dataset.toml`` gets (1 + e) times the focal
+        length the frames were rendered with (the truth keeps the rendered one).
 
     Returns
     -------
@@ -55,7 +58,7 @@ def simulate(scenario: str, out_dir: str | Path, *, seed: int = 0, length_m: flo
     from dr_fg.sim.writer import write_drive
 
     sc = make_scenario(scenario, seed=seed, length_m=length_m, camera_scale=camera_scale,
-                       trajectory=trajectory, nav=nav, camera=camera)
+                       trajectory=trajectory, nav=nav, camera=camera, camera_focal_error=camera_focal_error)
     return write_drive(out_dir, generate(sc))
 
 

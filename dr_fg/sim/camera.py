@@ -3,11 +3,13 @@
 A pinhole camera without distortion, 1280 x 960 pixels at ``camera_scale`` 1 with a 50 deg horizontal
 field of view (fx = fy = 640 / tan 25 deg), looking along the body x axis from 1.8 m ahead of and 1.3 m
 above the body origin, at 15 frames per second. The exposure gain wanders slowly (a mean-reverting
-random walk in log gain) as an auto-exposure would.
+random walk in log gain) as an auto-exposure would. The written calibration is exact unless
+``focal_error`` asks for a focal length that is off, as a real calibration's is by 0.1-1 %.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +42,8 @@ class CameraParams:
     gain_walk_per_frame : standard deviation of the per-frame step of the log exposure gain.
     gain_reversion_per_frame : fraction of the log gain pulled back towards 0 every frame.
     gain_range : (min, max) exposure gain.
+    focal_error : calibration error of the focal length: the intrinsics written to ``dataset.toml``
+        have ``fx, fy`` = (1 + focal_error) times those the frames are rendered with (0: exact).
     processes : rendering processes.
     """
 
@@ -49,6 +53,7 @@ class CameraParams:
     gain_walk_per_frame: float = 0.01
     gain_reversion_per_frame: float = 0.02
     gain_range: tuple[float, float] = (0.8, 1.25)
+    focal_error: float = 0.0
     processes: int = 2
 
 
@@ -67,6 +72,13 @@ def calibration(params: CameraParams, scale: float) -> CameraCalibration:
     return CameraCalibration(width=width, height=height, fx=float(f), fy=float(f), cx=0.5 * width,
                              cy=0.5 * height, distortion=np.zeros(5),
                              T_body_camera=np.array(params.T_body_camera))
+
+
+def as_calibrated(params: CameraParams, rendered: CameraCalibration) -> CameraCalibration:
+    """The intrinsics a calibration of the ``rendered`` camera reports: the focal length off by
+    ``params.focal_error``, the rest exact."""
+    f = 1.0 + params.focal_error
+    return dataclasses.replace(rendered, fx=rendered.fx * f, fy=rendered.fy * f)
 
 
 def frame_times(duration_s: float, params: CameraParams) -> np.ndarray:

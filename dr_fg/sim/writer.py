@@ -29,6 +29,7 @@ from dr_fg.errors import ConfigError
 from dr_fg.frames import enu_to_lla, wrap_angle
 from dr_fg.io.results import write_json, write_toml
 from dr_fg.io.rinex_write import write_nav, write_obs
+from dr_fg.sim.camera import as_calibrated
 from dr_fg.sim.drive import CameraTrack, SimulatedDrive
 from dr_fg.sim.raytrace import PATH_BLOCKED, PATH_LOS, PATH_NLOS
 from dr_fg.sim.render import Renderer
@@ -68,7 +69,7 @@ def _dataset_toml(sim: SimulatedDrive) -> dict:
         "gnss": {"antenna_lever_arm_m": [float(v) for v in sc.gnss.antenna_lever_arm_m]},
     }
     if sim.camera is not None:
-        c = sim.camera.calibration
+        c = as_calibrated(sc.camera, sim.camera.calibration)
         doc["camera"] = {
             "model": "pinhole-radtan", "width": int(c.width), "height": int(c.height), "fx": float(c.fx),
             "fy": float(c.fy), "cx": float(c.cx), "cy": float(c.cy),
@@ -155,7 +156,11 @@ def _truth_files(folder: Path, sim: SimulatedDrive) -> None:
         "yaw_rate_radps": ct.yaw_rate_radps,
     })
     bias = np.degrees(ct.gyro_bias_radps)
+    camera = {} if sim.camera is None else {"camera": {
+        "rendered_fx_px": sim.camera.calibration.fx, "rendered_fy_px": sim.camera.calibration.fy,
+        "focal_error": sim.scenario.camera.focal_error}}
     write_json(folder / "sensors.json", {
+        **camera,
         "wheel_scale": ct.wheel_scale,
         "gyro_bias_degps": {"start": bias[0], "end": bias[-1], "mean": bias.mean(), "min": bias.min(),
                             "max": bias.max()},
