@@ -24,7 +24,7 @@ from dr_fg.io.containers import Drive
 from dr_fg.products import GnssProducts, gnss_products
 from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
-from dr_fg.staged.correction import CorrectionConfig
+from dr_fg.staged.correction import CorrectionConfig, crab_angle_rad
 from dr_fg.staged.dead_reckoning import dead_reckon, gyro_heading_at
 from dr_fg.staged.tc_heading import TcHeadingConfig, TcHeadingResult, tc_heading
 from dr_fg.trajectory import Trajectory
@@ -238,13 +238,15 @@ def run_visual_odometry(ctx: RunContext):
     return run_vo(ctx.drive.camera, ctx.drive.can.t_s, wheel, config=ctx.config.vo, progress=report)
 
 
-def _start_yaw(rel: Trajectory, fixes) -> float:
-    return staged.initial_yaw_rad(rel, fixes)
+def _start_yaw(ctx: RunContext, rel: Trajectory, fixes) -> float:
+    crab = crab_angle_rad(rel) if ctx.config.correction.remove_crab else 0.0
+    return staged.initial_yaw_rad(rel, fixes, crab_rad=crab)
 
 
 def _method_vo(ctx: RunContext) -> staged.MethodResult:
     rel = ctx.vo_trajectory()
-    return staged.vo(rel, p0_enu_m=ctx.initial_position_enu_m(), yaw0_rad=_start_yaw(rel, ctx.tc().fixes()))
+    yaw0 = _start_yaw(ctx, rel, ctx.tc().fixes())
+    return staged.vo(rel, p0_enu_m=ctx.initial_position_enu_m(), yaw0_rad=yaw0)
 
 
 def _method_vo_gps(ctx: RunContext) -> staged.MethodResult:
@@ -253,7 +255,7 @@ def _method_vo_gps(ctx: RunContext) -> staged.MethodResult:
         rel,
         fixes,
         p0_enu_m=ctx.initial_position_enu_m(),
-        yaw0_rad=_start_yaw(rel, fixes),
+        yaw0_rad=_start_yaw(ctx, rel, fixes),
         config=ctx.config.correction,
     )
 
@@ -264,7 +266,7 @@ def _method_vo_gps_tc(ctx: RunContext) -> staged.MethodResult:
         rel,
         tc,
         p0_enu_m=ctx.initial_position_enu_m(),
-        yaw0_rad=_start_yaw(rel, tc.fixes()),
+        yaw0_rad=_start_yaw(ctx, rel, tc.fixes()),
         config=ctx.config.correction,
     )
 
@@ -288,7 +290,7 @@ def _method_imu_gps_tc(ctx: RunContext) -> staged.MethodResult:
         can.yaw_rate_radps,
         tc,
         p0_enu_m=ctx.initial_position_enu_m(),
-        yaw0_rad=_start_yaw(rel, tc.fixes()),
+        yaw0_rad=_start_yaw(ctx, rel, tc.fixes()),
         scale=cal.wheel_scale,
         bias_radps=cal.gyro_bias_radps,
         config=ctx.config.correction,

@@ -7,10 +7,10 @@ import pytest
 from test_staged_synthetic import T0_GPS_S, Truth, drifting_vo
 
 from dr_fg.errors import DataError
-from dr_fg.evaluate import evaluate_trajectory
+from dr_fg.evaluate import evaluate_trajectory, piece_errors
 from dr_fg.frames import rot_zyx, wrap_angle, yaw_pitch_roll
-from dr_fg.staged.correction import CorrectionConfig, HeadingFixes, correct_heading
-from dr_fg.staged.methods import align_start
+from dr_fg.staged.correction import CorrectionConfig, HeadingFixes, correct_heading, crab_angle_rad
+from dr_fg.staged.methods import align_start, initial_yaw_rad
 from dr_fg.trajectory import Trajectory
 
 TRUTH = Truth()
@@ -18,6 +18,9 @@ DURATION_S = 60.0
 TRUE = TRUTH.trajectory(DURATION_S)
 T_VO = T0_GPS_S + np.arange(0.0, DURATION_S, 1 / 15)
 T_GNSS = T0_GPS_S + np.arange(0.0, DURATION_S, 0.05)
+# The exact checks follow the paper's definition, the VO yaw alone; removing the crab angle (default,
+# tested at the end) changes these VOs, which travel along their attitude, by its estimate (~1e-5 rad).
+PAPER = CorrectionConfig(remove_crab=False)
 
 
 def true_fixes(accepted=None):
@@ -55,7 +58,7 @@ def loop_reference(traj: Trajectory, fixes: HeadingFixes, window_s: float) -> Tr
 def test_constant_heading_error_is_removed_exactly():
     vo = drifting_vo(TRUE, T_VO, 0.0)
     vo = align_start(vo, p0_enu_m=TRUE.p_enu_m[0], yaw0_rad=TRUTH.yaw0_rad + np.radians(4.0))
-    res = correct_heading(vo, true_fixes())
+    res = correct_heading(vo, true_fixes(), config=PAPER)
     ref = TRUE.interpolate(T_VO)
     # 2e-5 rad: the VO yaw is interpolated linearly between its 15 Hz poses at the fix times
     assert np.allclose(res.offset_rad, np.radians(-4.0), atol=2e-5)
@@ -67,7 +70,7 @@ def test_drifting_vo_is_corrected_block_by_block_as_defined():
     drift = np.radians(0.1)  # 6 deg per minute
     vo = aligned_vo(drift)
     fixes = true_fixes()
-    res = correct_heading(vo, fixes)
+    res = correct_heading(vo, fixes, config=PAPER)
     expected = loop_reference(vo, fixes, 2.0)
     assert np.abs(res.trajectory.p_enu_m - expected.p_enu_m).max() < 1e-9
     assert np.abs(res.trajectory.R_enu_body - expected.R_enu_body).max() < 1e-12
@@ -119,8 +122,8 @@ def test_headings_are_weighted_by_their_sigma():
     biased = (np.arange(T_GNSS.size) % 40) < 10
     heading = wrap_angle(fixes.heading_rad + np.where(biased, np.radians(3.0), 0.0))
     sigma = np.where(biased, np.radians(0.6), np.radians(0.15))
-    weighted = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted, sigma))
-    plain = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted))
+    weighted = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted, sigma), config=PAPER)
+    plain = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted), config=PAPER)
     w_bad, w_good = 10 / 0.6**2, 30 / 0.15**2
     expected = np.arctan2(w_bad * np.sin(np.radians(3.0)), w_bad * np.cos(np.radians(3.0)) + w_good)
     full = weighted.n_fixes == 40  # the last block misses its last heading (past the VO's end)
@@ -141,3 +144,46 @@ def test_mismatched_fixes_raise():
     with pytest.raises(DataError, match="sigma_rad"):
         n = T_GNSS.size
         correct_heading(vo, HeadingFixes(T_GNSS, np.zeros(n), np.ones(n, bool), np.ones(3)))
+
+
+def crabbing(traj: Trajectory, misalignment_rad: float) -> Trajectory:
+    """The trajectory with its attitude turned about up by ``misalignment_rad`` and its positions kept:
+    what a VO reports when the camera's yaw relative to the body is off by that much."""
+    return Trajectory(traj.t_s, traj.p_enu_m, rot_zyx(misalignment_rad, 0.0, 0.0) @ traj.R_enu_body)
+
+
+def test_the_crab_angle_is_the_travel_direction_against_the_attitude():
+    on_path = TRUE.interpolate(T_VO)
+    # chords of 5-5.8 m (15 Hz poses) turning by < 3 deg: their direction is the mean yaw of their
+    # ends to a few 1e-4 rad
+    assert abs(crab_angle_rad(on_path)) < 3e-4
+    assert crab_angle_rad(crabbing(on_path, np.radians(2.0))) == pytest.approx(np.radians(-2.0), abs=3e-4)
+    # noisy positions (5 cm per pose, a VO's frame-to-frame scatter) leave the median within 0.1 deg
+    rng = np.random.default_rng(8)
+    noisy = Trajectory(on_path.t_s, on_path.p_enu_m + rng.normal(0.0, 0.05, on_path.p_enu_m.shape),
+                       crabbing(on_path, np.radians(2.0)).R_enu_body)
+    assert np.degrees(crab_angle_rad(noisy)) == pytest.approx(-2.0, abs=0.1)
+    # too little qualifying travel (a crawl at 1 m/s): no estimate, nothing removed
+    crawl = np.c_[np.arange(100.0), np.zeros((100, 2))]
+    assert crab_angle_rad(Trajectory.from_yaw(np.arange(100.0), crawl, np.full(100, 0.1))) == 0.0
+
+
+def test_removing_the_crab_angle_keeps_a_camera_yaw_misalignment_out_of_the_positions():
+    """A VO whose attitude is 2 deg off its true direction of travel, positions true. With its crab
+    angle removed the Doppler headings leave the positions alone; by the attitude alone (the paper)
+    they turn the trajectory by -2 deg: 2 sin(1 deg) = 3.5 % of each 100 m piece's chord."""
+    crab = crabbing(aligned_vo(0.0), np.radians(2.0))
+    removed = correct_heading(crab, true_fixes())
+    paper = correct_heading(crab, true_fixes(), config=PAPER)
+    assert removed.crab_rad == pytest.approx(np.radians(-2.0), abs=3e-4) and paper.crab_rad == 0.0
+    assert np.abs(removed.offset_rad).max() < 3e-4
+    assert np.allclose(paper.offset_rad, np.radians(-2.0), atol=2e-5)
+    assert evaluate_trajectory(removed.trajectory, TRUE)["error_per_100m_m"] < 0.03
+    pieces = piece_errors(paper.trajectory, TRUE)
+    ref = TRUE.position_at(np.append(pieces.t0_s, pieces.t1_s[-1]))[:, :2]
+    chords = np.linalg.norm(np.diff(ref, axis=0), axis=1)
+    np.testing.assert_allclose(pieces.error_m, 2 * np.sin(np.radians(1.0)) * chords, rtol=1e-3)
+    # the start yaw the same headings imply: the attitude whose direction of travel agrees with them
+    rel = crabbing(drifting_vo(TRUE, T_VO, 0.0), np.radians(2.0))
+    yaw0 = initial_yaw_rad(rel, true_fixes(), crab_rad=crab_angle_rad(rel))
+    assert wrap_angle(yaw0 - TRUTH.yaw0_rad - np.radians(2.0)) == pytest.approx(0.0, abs=3e-4)

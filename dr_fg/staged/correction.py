@@ -6,7 +6,9 @@ of ``window_s`` seconds. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` a
 
 1. ``delta_j`` is the circular mean of ``wrap(phi_t - theta_t)`` over the accepted absolute headings
    ``phi_t`` whose times fall inside the block, with ``theta_t`` the *uncorrected* relative yaw
-   interpolated at ``t``. Where the headings carry a sigma the mean is weighted by ``1 / sigma^2``: a
+   interpolated at ``t`` plus the trajectory's crab angle (:func:`crab_angle_rad`; a Doppler heading is
+   a direction of travel, and a VO whose camera yaw is misaligned travels at that angle to its
+   attitude). Where the headings carry a sigma the mean is weighted by ``1 / sigma^2``: a
    TC window left with three satellites after its exclusions has a sigma several times that of the
    windows around it, and is then likely the one a reflected signal biased (on the demo drive at 9 s:
    3 deg off with sigma 0.6 deg, beside windows of sigma 0.17 deg). A block without an
@@ -34,9 +36,44 @@ from dr_fg.trajectory import Trajectory
 
 
 class CorrectionConfig(StagedConfig):
-    """Block length of the heading correction, s (the paper's 30-frame bundle-adjustment window)."""
+    """Heading correction: block length, s (the paper's 30-frame bundle-adjustment window), and whether
+    the relative trajectory's crab angle is removed first."""
 
     window_s: float = Field(2.0, gt=0.0)
+    remove_crab: bool = Field(
+        True,
+        description="Compare the absolute headings (directions of travel, from Doppler) with the "
+        "relative trajectory's attitude yaw plus its crab angle (crab_angle_rad: how its own travel "
+        "runs against its attitude; ~0 for a car, the camera's yaw misalignment for a VO). Without it "
+        "the correction turns a misalignment into cross-track drift: 1 px of principal point "
+        "(0.08 deg) took vo+gps-tc on the demo drive from 0.08 to 0.20 m per 100 m.",
+    )
+
+
+def crab_angle_rad(
+    traj: Trajectory, *, chord_m: float = 5.0, min_speed_mps: float = 2.0, max_turn_deg: float = 3.0
+) -> float:
+    """Median angle (rad) of a relative trajectory's travel against its attitude.
+
+    For every pose, the chord to the first pose ``chord_m`` of path further is compared with the mean
+    yaw of its two ends, over chords driven at ``min_speed_mps`` or faster that turn by less than
+    ``max_turn_deg``: a visual odometry's position noise dominates shorter or slower chords, and a
+    changing curvature biases turning ones. 0.0 when fewer than 20 chords qualify.
+    """
+    xy = traj.p_enu_m[:, :2]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+    j = np.searchsorted(s, s + chord_m)
+    i = np.flatnonzero(j < s.size)
+    j = j[i]
+    yaw = traj.yaw_unwrapped_rad
+    ok = (traj.t_s[j] - traj.t_s[i] <= chord_m / min_speed_mps) & (
+        np.abs(yaw[j] - yaw[i]) < np.radians(max_turn_deg)
+    )
+    if ok.sum() < 20:
+        return 0.0
+    i, j = i[ok], j[ok]
+    d = xy[j] - xy[i]
+    return float(np.median(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - 0.5 * (yaw[i] + yaw[j]))))
 
 
 @dataclass(frozen=True)
@@ -81,12 +118,18 @@ class CorrectionResult:
     offset_rad: np.ndarray  # (B,) delta_j applied to the block
     n_fixes: np.ndarray  # (B,) accepted headings inside the block (0: delta carried over)
     n_fixes_outside: int  # accepted headings outside the trajectory's time span (unused)
+    crab_rad: float = 0.0  # the relative trajectory's crab angle that was removed (crab_angle_rad)
 
 
 def block_offsets(
-    traj: Trajectory, fixes: HeadingFixes, window_s: float, initial_offset_rad: float = 0.0
+    traj: Trajectory,
+    fixes: HeadingFixes,
+    window_s: float,
+    initial_offset_rad: float = 0.0,
+    crab_rad: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Per-pose block index and per-block (start time, offset, number of headings), see the module text.
+    """Per-pose block index and per-block (start time, offset, number of headings), see the module text;
+    the relative heading compared with the fixes is the yaw plus ``crab_rad``.
 
     Returns
     -------
@@ -98,7 +141,7 @@ def block_offsets(
     use = fixes.usable()
     inside = use & (fixes.t_s >= t[0]) & (fixes.t_s <= t[-1])
     tf = fixes.t_s[inside]
-    diff = wrap_angle(fixes.heading_rad[inside] - traj.yaw_at(tf)) if tf.size else np.zeros(0)
+    diff = wrap_angle(fixes.heading_rad[inside] - traj.yaw_at(tf) - crab_rad) if tf.size else np.zeros(0)
     block_of_fix = np.minimum(np.floor((tf - t[0]) / window_s).astype(int), n_blocks - 1)
     n_fixes = np.bincount(block_of_fix, minlength=n_blocks)
     w = fixes.weights()[inside]
@@ -140,8 +183,9 @@ def correct_heading(
             raise DataError(
                 f"heading fixes: {name} has shape {getattr(fixes, name).shape}, expected {fixes.t_s.shape}"
             )
+    crab = crab_angle_rad(traj) if cfg.remove_crab else 0.0
     block_of_pose, block_t0, offset, n_fixes, n_out = block_offsets(
-        traj, fixes, cfg.window_s, initial_offset_rad
+        traj, fixes, cfg.window_s, initial_offset_rad, crab
     )
     delta = offset[block_of_pose]
     Rz = rot_zyx(delta, 0.0, 0.0)
@@ -150,4 +194,4 @@ def correct_heading(
     p0 = traj.p_enu_m[0]  # the first block turns about the first pose
     p = np.vstack([p0, p0 + np.cumsum(steps, axis=0)])
     R = np.einsum("nij,njk->nik", Rz, traj.R_enu_body)
-    return CorrectionResult(Trajectory(traj.t_s.copy(), p, R), block_t0, offset, n_fixes, n_out)
+    return CorrectionResult(Trajectory(traj.t_s.copy(), p, R), block_t0, offset, n_fixes, n_out, crab)

@@ -60,11 +60,15 @@ class MethodResult:
     filtered: Trajectory | None = None
 
 
-def initial_yaw_rad(traj: Trajectory, fixes: HeadingFixes, *, window_s: float = 5.0) -> float:
+def initial_yaw_rad(
+    traj: Trajectory, fixes: HeadingFixes, *, window_s: float = 5.0, crab_rad: float = 0.0
+) -> float:
     """Yaw at ``traj``'s first pose implied by the accepted headings of its first seconds, rad.
 
-    Each accepted heading ``phi_i`` at ``t_i`` implies the start yaw ``phi_i - (yaw(t_i) - yaw(t_0))``,
-    the yaw change taken from ``traj`` itself (unwrapped). The result is the circular median of those
+    Each accepted heading ``phi_i`` at ``t_i`` implies the start yaw
+    ``phi_i - (yaw(t_i) + crab_rad - yaw(t_0))``, the yaw change taken from ``traj`` itself (unwrapped)
+    and ``crab_rad`` the angle of its travel against its attitude
+    (:func:`dr_fg.staged.correction.crab_angle_rad`). The result is the circular median of those
     implied yaws over the ``window_s`` seconds from the first accepted heading: one faulty first heading
     (a window solved just after the canyon hid most satellites) would otherwise tilt the whole start.
     Raises EstimationError when no accepted heading falls in the span.
@@ -75,7 +79,7 @@ def initial_yaw_rad(traj: Trajectory, fixes: HeadingFixes, *, window_s: float = 
     i = np.flatnonzero(use)
     i = i[fixes.t_s[i] <= fixes.t_s[i[0]] + window_s]
     yaw = np.interp(fixes.t_s[i], traj.t_s, traj.yaw_unwrapped_rad)
-    implied = fixes.heading_rad[i] - (yaw - traj.yaw_unwrapped_rad[0])
+    implied = fixes.heading_rad[i] - (yaw + crab_rad - traj.yaw_unwrapped_rad[0])
     return float(wrap_angle(implied[0] + np.median(wrap_angle(implied - implied[0]))))
 
 
@@ -101,6 +105,7 @@ def _corrected(
         {
             "n_fixes_used": int(res.n_fixes.sum()),
             "n_fixes_outside": res.n_fixes_outside,
+            "crab_deg": float(np.degrees(res.crab_rad)),
             "n_blocks": int(res.n_fixes.size),
             "n_blocks_corrected": int(np.count_nonzero(res.n_fixes)),
         },
