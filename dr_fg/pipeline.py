@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -243,10 +243,22 @@ def _start_yaw(ctx: RunContext, rel: Trajectory, fixes) -> float:
     return staged.initial_yaw_rad(rel, fixes, crab_rad=crab)
 
 
+def vo_statistics(ctx: RunContext) -> dict:
+    """The VO's scalar tracking and back-end statistics (:func:`dr_fg.vo.pipeline.run_vo`), JSON-ready
+    (NaN as None)."""
+    out = {}
+    for key, value in ctx.vo().stats.items():
+        if np.ndim(value) == 0:
+            value = value.item() if isinstance(value, np.generic) else value
+            out[key] = None if isinstance(value, float) and not np.isfinite(value) else value
+    return out
+
+
 def _method_vo(ctx: RunContext) -> staged.MethodResult:
     rel = ctx.vo_trajectory()
     yaw0 = _start_yaw(ctx, rel, ctx.tc().fixes())
-    return staged.vo(rel, p0_enu_m=ctx.initial_position_enu_m(), yaw0_rad=yaw0)
+    res = staged.vo(rel, p0_enu_m=ctx.initial_position_enu_m(), yaw0_rad=yaw0)
+    return replace(res, diagnostics=vo_statistics(ctx))
 
 
 def _method_vo_gps(ctx: RunContext) -> staged.MethodResult:

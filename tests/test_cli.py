@@ -137,6 +137,12 @@ def test_simulate_run_evaluate_view_report(tmp_path):
     (run_dir,) = (tmp_path / "results").iterdir()
     assert "imu+gps-tc" in res.stdout and str(run_dir) in res.stdout
     metrics = json.loads((run_dir / "metrics.json").read_text())
+    # the VO's tracking statistics are reported with it
+    vo_stats = metrics["diagnostics"]["vo"]
+    assert vo_stats["n_frames"] == len((drive / "camera" / "frames.csv").read_text().splitlines()) - 1
+    assert vo_stats["tracks_per_frame"] > 50 and 0.5 < vo_stats["inlier_ratio"] <= 1.0
+    assert 0.0 < vo_stats["reprojection_rms_px"] < 2.0
+    assert {"n_keyframes", "n_rejected_pnp", "n_wheel_placed", "n_reinitialisations"} <= set(vo_stats)
 
     res = dr_fg("evaluate", str(drive), str(run_dir), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr
