@@ -3,10 +3,11 @@
 Front end (KLT tracks) -> keyframes -> sliding-window bundle adjustment -> a pose at every frame time.
 A frame between keyframes is located by PnP against the window's landmarks when it is processed; that
 pose is kept relative to the newest keyframe at the time and re-attached to that keyframe's final
-estimate. Frames that PnP cannot locate (failed tracking, too few landmarks, or a pose that contradicts
-the wheel-distance motion prior, counted in ``stats["n_rejected_pnp"]``) are interpolated between
-the located frames around them (rotation by slerp, position linearly, at the fraction of the wheel
-distance travelled, or of the time where the wheel did not move). Frames after the last located frame,
+estimate (a PnP pose whose position alone misses the wheel displacement is put on the wheel path,
+``stats["n_wheel_placed"]``). Frames that PnP cannot locate (failed tracking, too few landmarks, or a
+pose that contradicts the wheel-distance motion prior, counted in ``stats["n_rejected_pnp"]``) are
+interpolated between the located frames around them (rotation by slerp, position linearly, at the
+fraction of the wheel distance travelled, or of the time where the wheel did not move). Frames after the last located frame,
 and all frames when none could be located, are propagated from the last pose along the body x axis by
 the wheel distance.
 
