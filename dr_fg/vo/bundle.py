@@ -14,13 +14,13 @@ A new keyframe is initialised by PnP against the window's landmarks (:meth:`Slid
 does the same for frames between keyframes), or, where too few landmarks are seen (start-up), by the
 essential matrix to the previous keyframe scaled by the wheel distance. Every such pose must agree with
 the wheel-distance motion prior (:mod:`dr_fg.vo.motion_prior`); one that does not is rejected and
-counted, except a PnP pose that turns plausibly and only misses the wheel displacement: it is put on
-the wheel path with its rotation solved again from there, if most of its landmarks still reproject
-(counted; a slightly wrong focal length biases PnP positions, not rotations). When neither gives an accepted pose but the keyframe still shares tracks with the previous one,
-it starts at the wheel-propagated pose and the adjustment places it ("prior"); when it shares none (the
-front end restarted its tracks) the window restarts there (a re-initialisation, counted). An
-optimisation that leaves a window pose contradicting the prior is rejected (counted) and the window keeps
-its previous estimate.
+counted, except a PnP pose that turns plausibly and only misses the wheel displacement: it is put on the
+wheel path with its rotation solved again from there, if most of its landmarks still reproject (counted;
+a slightly wrong focal length biases PnP positions, not rotations). When neither gives an accepted pose
+but the keyframe still shares tracks with the previous one, it starts at the wheel-propagated pose and
+the adjustment places it ("prior"); when it shares none (the front end restarted its tracks) the window
+restarts there (a re-initialisation, counted). An optimisation that leaves a window pose contradicting
+the prior is rejected (counted) and the window keeps its previous estimate.
 """
 
 from __future__ import annotations

@@ -7,9 +7,9 @@ estimate (a PnP pose whose position alone misses the wheel displacement is put o
 ``stats["n_wheel_placed"]``). Frames that PnP cannot locate (failed tracking, too few landmarks, or a
 pose that contradicts the wheel-distance motion prior, counted in ``stats["n_rejected_pnp"]``) are
 interpolated between the located frames around them (rotation by slerp, position linearly, at the
-fraction of the wheel distance travelled, or of the time where the wheel did not move). Frames after the last located frame,
-and all frames when none could be located, are propagated from the last pose along the body x axis by
-the wheel distance.
+fraction of the wheel distance travelled, or of the time where the wheel did not move). Frames after the
+last located frame, and all frames when none could be located, are propagated from the last pose along
+the body x axis by the wheel distance.
 
 Tracking failures are counted in ``n_failed_frames``: the front end restarts its tracks and the back end
 restarts its window at the wheel-propagated pose (``stats["n_reinitialisations"]``).
