@@ -58,7 +58,9 @@ def crab_angle_rad(
     For every pose, the chord to the first pose ``chord_m`` of path further is compared with the mean
     yaw of its two ends, over chords driven at ``min_speed_mps`` or faster that turn by less than
     ``max_turn_deg``: a visual odometry's position noise dominates shorter or slower chords, and a
-    changing curvature biases turning ones. 0.0 when fewer than 20 chords qualify.
+    changing curvature biases turning ones. 0.0 when fewer than 20 chords qualify. It is one angle for
+    the whole trajectory given (a camera's misalignment is fixed); an online user would estimate it over
+    the history so far.
     """
     xy = traj.p_enu_m[:, :2]
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
