@@ -18,9 +18,10 @@ DURATION_S = 60.0
 TRUE = TRUTH.trajectory(DURATION_S)
 T_VO = T0_GPS_S + np.arange(0.0, DURATION_S, 1 / 15)
 T_GNSS = T0_GPS_S + np.arange(0.0, DURATION_S, 0.05)
-# The exact checks follow the paper's definition, the VO yaw alone; removing the crab angle (default,
-# tested at the end) changes these VOs, which travel along their attitude, by its estimate (~1e-5 rad).
-PAPER = CorrectionConfig(remove_crab=False)
+# The exact checks compare the fixes with the VO yaw alone, as the paper does; removing the crab angle
+# (default, tested at the end) changes these VOs, which travel along their attitude, by its estimate
+# (~1e-4 rad). The outlier gate (on) drops none of their true headings.
+YAW_ALONE = CorrectionConfig(remove_crab=False)
 
 
 def true_fixes(accepted=None):
@@ -58,7 +59,7 @@ def loop_reference(traj: Trajectory, fixes: HeadingFixes, window_s: float) -> Tr
 def test_constant_heading_error_is_removed_exactly():
     vo = drifting_vo(TRUE, T_VO, 0.0)
     vo = align_start(vo, p0_enu_m=TRUE.p_enu_m[0], yaw0_rad=TRUTH.yaw0_rad + np.radians(4.0))
-    res = correct_heading(vo, true_fixes(), config=PAPER)
+    res = correct_heading(vo, true_fixes(), config=YAW_ALONE)
     ref = TRUE.interpolate(T_VO)
     # 2e-5 rad: the VO yaw is interpolated linearly between its 15 Hz poses at the fix times
     assert np.allclose(res.offset_rad, np.radians(-4.0), atol=2e-5)
@@ -70,7 +71,7 @@ def test_drifting_vo_is_corrected_block_by_block_as_defined():
     drift = np.radians(0.1)  # 6 deg per minute
     vo = aligned_vo(drift)
     fixes = true_fixes()
-    res = correct_heading(vo, fixes, config=PAPER)
+    res = correct_heading(vo, fixes, config=YAW_ALONE)
     expected = loop_reference(vo, fixes, 2.0)
     assert np.abs(res.trajectory.p_enu_m - expected.p_enu_m).max() < 1e-9
     assert np.abs(res.trajectory.R_enu_body - expected.R_enu_body).max() < 1e-12
@@ -122,8 +123,8 @@ def test_headings_are_weighted_by_their_sigma():
     biased = (np.arange(T_GNSS.size) % 40) < 10
     heading = wrap_angle(fixes.heading_rad + np.where(biased, np.radians(3.0), 0.0))
     sigma = np.where(biased, np.radians(0.6), np.radians(0.15))
-    weighted = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted, sigma), config=PAPER)
-    plain = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted), config=PAPER)
+    weighted = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted, sigma), config=YAW_ALONE)
+    plain = correct_heading(vo, HeadingFixes(T_GNSS, heading, fixes.accepted), config=YAW_ALONE)
     w_bad, w_good = 10 / 0.6**2, 30 / 0.15**2
     expected = np.arctan2(w_bad * np.sin(np.radians(3.0)), w_bad * np.cos(np.radians(3.0)) + w_good)
     full = weighted.n_fixes == 40  # the last block misses its last heading (past the VO's end)
@@ -174,7 +175,7 @@ def test_removing_the_crab_angle_keeps_a_camera_yaw_misalignment_out_of_the_posi
     they turn the trajectory by -2 deg: 2 sin(1 deg) = 3.5 % of each 100 m piece's chord."""
     crab = crabbing(aligned_vo(0.0), np.radians(2.0))
     removed = correct_heading(crab, true_fixes())
-    paper = correct_heading(crab, true_fixes(), config=PAPER)
+    paper = correct_heading(crab, true_fixes(), config=YAW_ALONE)
     assert removed.crab_rad == pytest.approx(np.radians(-2.0), abs=3e-4) and paper.crab_rad == 0.0
     assert np.abs(removed.offset_rad).max() < 3e-4
     assert np.allclose(paper.offset_rad, np.radians(-2.0), atol=2e-5)
@@ -187,3 +188,26 @@ def test_removing_the_crab_angle_keeps_a_camera_yaw_misalignment_out_of_the_posi
     rel = crabbing(drifting_vo(TRUE, T_VO, 0.0), np.radians(2.0))
     yaw0 = initial_yaw_rad(rel, true_fixes(), crab_rad=crab_angle_rad(rel))
     assert wrap_angle(yaw0 - TRUTH.yaw0_rad - np.radians(2.0)) == pytest.approx(0.0, abs=3e-4)
+
+
+def test_a_gross_heading_is_gated_and_an_outage_drift_is_caught_up_with():
+    """One conventional-like fix 100 deg off with a tiny sigma alone in its block: the gate drops it
+    (counted) and the block keeps the last offset; without the gate it turns the block by 100 deg. After
+    20 s without headings a VO that drifted 0.5 deg/s (10 deg) is still corrected: the gate has widened
+    to 10 + 0.5 * 20 deg."""
+    vo = aligned_vo(0.0)
+    tau = T_GNSS - T0_GPS_S
+    heading = wrap_angle(TRUTH.yaw(tau) + np.where(np.isclose(tau, 11.0), np.radians(100.0), 0.0))
+    accepted = (tau < 10.0) | np.isclose(tau, 11.0) | (tau >= 12.0)
+    fixes = HeadingFixes(T_GNSS, heading, accepted, np.full(T_GNSS.size, np.radians(0.3)))
+    gated = correct_heading(vo, fixes, config=YAW_ALONE)
+    ungated = correct_heading(vo, fixes, config=CorrectionConfig(remove_crab=False, gate_outliers=False))
+    assert gated.n_fixes_gated == 1 and ungated.n_fixes_gated == 0
+    assert gated.n_fixes[5] == 0 and gated.offset_rad[5] == gated.offset_rad[4]
+    assert np.degrees(ungated.offset_rad[5]) == pytest.approx(100.0, abs=0.01)
+    assert evaluate_trajectory(gated.trajectory, TRUE)["error_per_100m_m"] < 0.01
+    drifting = aligned_vo(np.radians(0.5))
+    outage = correct_heading(drifting, true_fixes((tau < 10.0) | (tau >= 30.0)), config=YAW_ALONE)
+    assert outage.n_fixes_gated == 0
+    # the first block after the outage takes the whole drift back (10 deg), then the blocks follow it
+    assert np.degrees(outage.offset_rad[15] - outage.offset_rad[4]) == pytest.approx(-10.5, abs=0.6)

@@ -6,14 +6,16 @@ of ``window_s`` seconds. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` a
 
 1. ``delta_j`` is the circular mean of ``wrap(phi_t - theta_t)`` over the accepted absolute headings
    ``phi_t`` whose times fall inside the block, with ``theta_t`` the *uncorrected* relative yaw
-   interpolated at ``t`` plus the trajectory's crab angle (:func:`crab_angle_rad`; a Doppler heading is
-   a direction of travel, and a VO whose camera yaw is misaligned travels at that angle to its
-   attitude). Where the headings carry a sigma the mean is weighted by ``1 / sigma^2``: a
-   TC window left with three satellites after its exclusions has a sigma several times that of the
-   windows around it, and is then likely the one a reflected signal biased (on the demo drive at 9 s:
-   3 deg off with sigma 0.6 deg, beside windows of sigma 0.17 deg). A block without an
-   accepted heading keeps the previous block's ``delta``
-   (``initial_offset_rad`` before the first one). The sign makes the corrected yaw agree with ``phi``.
+   interpolated at ``t`` plus the trajectory's crab angle (:func:`crab_angle_rad`; a Doppler heading
+   is a direction of travel, and a VO whose camera yaw is misaligned travels at that angle to its
+   attitude). A heading whose ``wrap(phi_t - theta_t)`` differs from the last block's ``delta`` by
+   more than the outlier gate (``CorrectionConfig.outlier_gate_deg``, widening with the time since
+   that block) is not used, and counted (``gate_outliers``). Where the headings carry a sigma the mean
+   is weighted by ``1 / sigma^2``: a TC window left with three satellites after its exclusions has a
+   sigma several times that of the windows around it, and is then likely the one a reflected signal
+   biased (on the demo drive at 9 s: 3 deg off with sigma 0.6 deg, beside windows of sigma 0.17 deg).
+   A block without a used heading keeps the previous block's ``delta`` (``initial_offset_rad``
+   before the first one). The sign makes the corrected yaw agree with ``phi``.
 2. Attitudes get the yaw added on the left, ``R~_k = Rz(delta_j) R_k`` (pitch and roll unchanged).
 3. Positions are rotated about the anchor: ``x~_k = Rz(delta_j) (x_k - x_a) + x~_a``, i.e. the paper's
    ``x~_t = R~_0 R_0^-1 (x_t - x_0) + x_0`` with ``R~_0 R_0^-1 = Rz(delta_j)`` and the anchor taken
@@ -47,6 +49,20 @@ class CorrectionConfig(StagedConfig):
         "runs against its attitude; ~0 for a car, the camera's yaw misalignment for a VO). Without it "
         "the correction turns a misalignment into cross-track drift: 1 px of principal point "
         "(0.08 deg) took vo+gps-tc on the demo drive from 0.08 to 0.20 m per 100 m.",
+    )
+    gate_outliers: bool = Field(
+        True,
+        description="Skip (and count) a heading further than outlier_gate_deg from the relative heading "
+        "plus the last offset: a reflected conventional fix can pass every acceptance test 60-130 deg "
+        "off with a sigma below 1 deg (simulated seed 3), and alone it turns a whole block. False: "
+        "every accepted heading is used (the paper).",
+    )
+    outlier_gate_deg: float = Field(10.0, gt=0.0, description="The outlier gate, deg.")
+    outlier_gate_growth_degps: float = Field(
+        0.5,
+        ge=0.0,
+        description="The gate widens by this per second since the last block with a used heading, so a "
+        "relative trajectory that drifted through an outage is caught up with.",
     )
 
 
@@ -118,9 +134,10 @@ class CorrectionResult:
     trajectory: Trajectory
     block_t0_s: np.ndarray  # (B,)
     offset_rad: np.ndarray  # (B,) delta_j applied to the block
-    n_fixes: np.ndarray  # (B,) accepted headings inside the block (0: delta carried over)
+    n_fixes: np.ndarray  # (B,) headings used in the block (0: delta carried over)
     n_fixes_outside: int  # accepted headings outside the trajectory's time span (unused)
     crab_rad: float = 0.0  # the relative trajectory's crab angle that was removed (crab_angle_rad)
+    n_fixes_gated: int = 0  # accepted headings outside the outlier gate (unused)
 
 
 def block_offsets(
@@ -129,33 +146,47 @@ def block_offsets(
     window_s: float,
     initial_offset_rad: float = 0.0,
     crab_rad: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Per-pose block index and per-block (start time, offset, number of headings), see the module text;
-    the relative heading compared with the fixes is the yaw plus ``crab_rad``.
+    gate_deg: float | None = None,
+    gate_growth_degps: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """Per-pose block index and per-block (start time, offset, number of headings used), see the module
+    text; the relative heading compared with the fixes is the yaw plus ``crab_rad``. With ``gate_deg``,
+    a heading whose offset differs from the last block's by more than ``gate_deg + gate_growth_degps *
+    (seconds since that block)`` is not used.
 
     Returns
     -------
-    block_of_pose (N,) int, block_t0_s (B,), offset_rad (B,), n_fixes (B,), n_fixes_outside.
+    block_of_pose (N,) int, block_t0_s (B,), offset_rad (B,), n_fixes (B,), n_fixes_outside,
+    n_fixes_gated.
     """
     t = traj.t_s
     block_of_pose = np.floor((t - t[0]) / window_s).astype(int)
     n_blocks = int(block_of_pose[-1]) + 1
+    block_t0 = t[0] + window_s * np.arange(n_blocks)
     use = fixes.usable()
     inside = use & (fixes.t_s >= t[0]) & (fixes.t_s <= t[-1])
     tf = fixes.t_s[inside]
     diff = wrap_angle(fixes.heading_rad[inside] - traj.yaw_at(tf) - crab_rad) if tf.size else np.zeros(0)
     block_of_fix = np.minimum(np.floor((tf - t[0]) / window_s).astype(int), n_blocks - 1)
-    n_fixes = np.bincount(block_of_fix, minlength=n_blocks)
     w = fixes.weights()[inside]
-    mean = np.arctan2(
-        np.bincount(block_of_fix, w * np.sin(diff), n_blocks),
-        np.bincount(block_of_fix, w * np.cos(diff), n_blocks),
-    )
-    # carry the last block's offset forward over blocks without a heading
-    last = np.maximum.accumulate(np.where(n_fixes > 0, np.arange(n_blocks), -1))
-    offset = np.where(last >= 0, mean[np.clip(last, 0, None)], initial_offset_rad)
-    block_t0 = t[0] + window_s * np.arange(n_blocks)
-    return block_of_pose, block_t0, offset, n_fixes, int(use.sum() - inside.sum())
+    offset = np.empty(n_blocks)
+    n_fixes = np.zeros(n_blocks, dtype=int)
+    n_gated = 0
+    last, t_last = initial_offset_rad, t[0]  # a block without a used heading keeps the last offset
+    for j in range(n_blocks):
+        sel = np.flatnonzero(block_of_fix == j)
+        if gate_deg is not None and sel.size:
+            gate = np.radians(gate_deg + gate_growth_degps * (block_t0[j] - t_last))
+            keep = np.abs(wrap_angle(diff[sel] - last)) <= gate
+            n_gated += int(np.count_nonzero(~keep))
+            sel = sel[keep]
+        if sel.size:
+            d, ws = diff[sel], w[sel]
+            last = float(np.arctan2(np.sum(ws * np.sin(d)), np.sum(ws * np.cos(d))))
+            t_last = block_t0[j] + window_s
+            n_fixes[j] = sel.size
+        offset[j] = last
+    return block_of_pose, block_t0, offset, n_fixes, int(use.sum() - inside.sum()), n_gated
 
 
 def correct_heading(
@@ -186,8 +217,9 @@ def correct_heading(
                 f"heading fixes: {name} has shape {getattr(fixes, name).shape}, expected {fixes.t_s.shape}"
             )
     crab = crab_angle_rad(traj) if cfg.remove_crab else 0.0
-    block_of_pose, block_t0, offset, n_fixes, n_out = block_offsets(
-        traj, fixes, cfg.window_s, initial_offset_rad, crab
+    block_of_pose, block_t0, offset, n_fixes, n_out, n_gated = block_offsets(
+        traj, fixes, cfg.window_s, initial_offset_rad, crab,
+        cfg.outlier_gate_deg if cfg.gate_outliers else None, cfg.outlier_gate_growth_degps,
     )
     delta = offset[block_of_pose]
     Rz = rot_zyx(delta, 0.0, 0.0)
@@ -196,4 +228,6 @@ def correct_heading(
     p0 = traj.p_enu_m[0]  # the first block turns about the first pose
     p = np.vstack([p0, p0 + np.cumsum(steps, axis=0)])
     R = np.einsum("nij,njk->nik", Rz, traj.R_enu_body)
-    return CorrectionResult(Trajectory(traj.t_s.copy(), p, R), block_t0, offset, n_fixes, n_out, crab)
+    return CorrectionResult(
+        Trajectory(traj.t_s.copy(), p, R), block_t0, offset, n_fixes, n_out, crab, n_gated
+    )

@@ -106,6 +106,7 @@ def _corrected(
             "n_fixes_used": int(res.n_fixes.sum()),
             "n_fixes_outside": res.n_fixes_outside,
             "crab_deg": float(np.degrees(res.crab_rad)),
+            "n_fixes_gated": res.n_fixes_gated,
             "n_blocks": int(res.n_fixes.size),
             "n_blocks_corrected": int(np.count_nonzero(res.n_fixes)),
         },
