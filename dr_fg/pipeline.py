@@ -24,7 +24,7 @@ from dr_fg.io.containers import Drive
 from dr_fg.products import GnssProducts, gnss_products
 from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
-from dr_fg.staged.correction import CorrectionConfig, crab_angle_rad
+from dr_fg.staged.correction import CorrectionConfig, removed_crab_rad
 from dr_fg.staged.dead_reckoning import dead_reckon, gyro_heading_at
 from dr_fg.staged.tc_heading import TcHeadingConfig, TcHeadingResult, tc_heading
 from dr_fg.trajectory import Trajectory
@@ -239,7 +239,7 @@ def run_visual_odometry(ctx: RunContext):
 
 
 def _start_yaw(ctx: RunContext, rel: Trajectory, fixes) -> float:
-    crab = crab_angle_rad(rel) if ctx.config.correction.remove_crab else 0.0
+    crab = removed_crab_rad(rel, ctx.config.correction)
     return staged.initial_yaw_rad(rel, fixes, crab_rad=crab)
 
 

@@ -30,10 +30,10 @@ def all_tracks(frames, depth):
     return out
 
 
-def test_threaded_equals_inline(frames):
-    inline, threaded = all_tracks(frames, 0), all_tracks(frames, 4)
+def test_the_child_process_equals_inline(frames):
+    inline, ahead = all_tracks(frames, 0), all_tracks(frames, 4)
     assert sum(t.is_keyframe for t in inline) >= 3
-    for a, b in zip(inline, threaded, strict=True):
+    for a, b in zip(inline, ahead, strict=True):
         assert (a.t_s, a.is_keyframe, a.status) == (b.t_s, b.is_keyframe, b.status)
         np.testing.assert_array_equal(a.ids, b.ids)
         np.testing.assert_array_equal(a.px, b.px)

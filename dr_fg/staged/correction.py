@@ -94,6 +94,12 @@ def crab_angle_rad(
     return float(np.median(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - 0.5 * (yaw[i] + yaw[j]))))
 
 
+def removed_crab_rad(traj: Trajectory, config: CorrectionConfig) -> float:
+    """The crab angle the correction removes from ``traj``: :func:`crab_angle_rad`, or 0 when
+    ``config.remove_crab`` is off. The start yaw of a corrected method must use the same angle."""
+    return crab_angle_rad(traj) if config.remove_crab else 0.0
+
+
 @dataclass(frozen=True)
 class HeadingFixes:
     """Absolute headings at GNSS epochs.
@@ -172,9 +178,11 @@ def block_offsets(
     offset = np.empty(n_blocks)
     n_fixes = np.zeros(n_blocks, dtype=int)
     n_gated = 0
+    by_block = np.argsort(block_of_fix, kind="stable")
+    starts = np.searchsorted(block_of_fix[by_block], np.arange(n_blocks + 1))
     last, t_last = initial_offset_rad, t[0]  # a block without a used heading keeps the last offset
     for j in range(n_blocks):
-        sel = np.flatnonzero(block_of_fix == j)
+        sel = by_block[starts[j] : starts[j + 1]]
         if gate_deg is not None and sel.size:
             gate = np.radians(gate_deg + gate_growth_degps * (block_t0[j] - t_last))
             keep = np.abs(wrap_angle(diff[sel] - last)) <= gate
@@ -216,7 +224,7 @@ def correct_heading(
             raise DataError(
                 f"heading fixes: {name} has shape {getattr(fixes, name).shape}, expected {fixes.t_s.shape}"
             )
-    crab = crab_angle_rad(traj) if cfg.remove_crab else 0.0
+    crab = removed_crab_rad(traj, cfg)
     block_of_pose, block_t0, offset, n_fixes, n_out, n_gated = block_offsets(
         traj, fixes, cfg.window_s, initial_offset_rad, crab,
         cfg.outlier_gate_deg if cfg.gate_outliers else None, cfg.outlier_gate_growth_degps,
