@@ -6,7 +6,11 @@ The optimised variables are BODY poses ``X(k)`` (``T_world_body`` of keyframe k)
 - ``GenericProjectionFactorCal3_S2`` with ``body_P_sensor = T_body_camera`` on every observation of a
   landmark seen by at least two window keyframes, with Huber-robust pixel noise;
 - ``RangeFactorPose3`` between consecutive keyframes: the body displacement norm equals the integrated
-  wheel distance. This fixes the monocular scale without assuming a motion direction;
+  wheel distance. This fixes the monocular scale;
+- :func:`nonholonomic_factor` between consecutive keyframes (``BundleConfig.nonholonomic_sigma_ratio``;
+  None turns it off): the car does not move sideways. A forward camera sees a small
+  sideways step of the camera much like a small turn (distant points move the same), so without it
+  the keyframes wander laterally by centimetres (6 cm RMS on a synthetic street, 1.1 cm with it);
 - a tight ``PriorFactorPose3`` on the oldest window pose at its current estimate (the gauge: poses that
   have left the window are final, and the oldest one anchors the rest).
 
@@ -38,6 +42,7 @@ from dr_fg.vo.config import BundleConfig
 from dr_fg.vo.motion_prior import disagrees, misses_wheel, on_wheel_path, turns_too_far
 
 GAUGE_SIGMA = 1e-6  # rad and m: the oldest window pose is held fixed
+FREE_SIGMA = 1e3  # rad or m: a row of the non-holonomic factor that constrains nothing
 TWO_VIEW_RANSAC_PX = 1.0  # Sampson threshold of the start-up essential matrix, undistorted pixels
 # An adjustment may move a pose that sat near the motion-prior tolerance slightly past it; only a move
 # past this multiple of the tolerance is taken as divergence.
@@ -94,6 +99,30 @@ class BundleStatistics:
     @property
     def n_reinitialisations(self) -> int:
         return self.init.count("reinit")
+
+
+def nonholonomic_factor(key_i: int, key_j: int, sigma_m: float) -> gtsam.BetweenFactorPose3:
+    """The car does not move sideways between body poses ``key_i`` and ``key_j``.
+
+    A ``BetweenFactorPose3`` with the identity as measurement, so its error is the twist
+    ``Log(X_i^-1 X_j) = [omega, v]`` (gtsam's Pose3 local coordinates are the exponential map). On any
+    constant-curvature arc of the body origin (the rear-axle centre in the data format) the twist is a
+    rotation about body z plus a velocity along body x, so its lateral row ``v_y`` is zero; the factor
+    gives it ``sigma_m`` (m) and leaves the other five rows free: the images and the wheel distance set
+    those, and the vertical row is not zero on a car that pitches on its suspension (0.15 deg per m/s^2
+    of acceleration is 2.6 mm per metre). Roll does not move ``v_y``. A body origin a distance L ahead of
+    the axle would show ``v_y = L * dyaw``.
+
+    Raises
+    ------
+    ValueError
+        If ``sigma_m`` is not a positive finite number.
+    """
+    if not (np.isfinite(sigma_m) and sigma_m > 0.0):
+        raise ValueError(f"non-holonomic sigma must be a positive finite number of metres, got {sigma_m}")
+    sigmas = np.full(6, FREE_SIGMA)
+    sigmas[4] = sigma_m
+    return gtsam.BetweenFactorPose3(key_i, key_j, gtsam.Pose3(), gtsam.noiseModel.Diagonal.Sigmas(sigmas))
 
 
 def propagate(T_world_body: np.ndarray, distance_m: float) -> np.ndarray:
@@ -427,6 +456,14 @@ class SlidingWindowBundle:
                         gtsam.noiseModel.Isotropic.Sigma(1, sigma),
                     )
                 )
+                if cfg.nonholonomic_sigma_ratio is not None:
+                    graph.add(
+                        nonholonomic_factor(
+                            X(self._window[w - 1].serial),
+                            X(k.serial),
+                            max(cfg.nonholonomic_sigma_ratio * d, cfg.wheel_sigma_floor_m),
+                        )
+                    )
         for i in usable:
             values.insert(L(i), self._landmarks[i])
         for w, k in enumerate(self._window):

@@ -91,6 +91,16 @@ class BundleConfig(BaseModel):
         "five simulated seeds (mean 0.179 -> 0.164 m).",
     )
     wheel_sigma_floor_m: float = Field(0.005, gt=0.0, description="Wheel-distance noise floor, m.")
+    nonholonomic_sigma_ratio: float | None = Field(
+        0.005,
+        gt=0.0,
+        description="Non-holonomic constraint between consecutive keyframes: the lateral component of "
+        "their relative motion's twist (Pose3 log; zero on any constant-curvature arc of the rear-axle "
+        "centre, the body origin of the data format) has this noise as a fraction of the wheel distance "
+        "(0.005: 0.3 deg of sideslip), floored at wheel_sigma_floor_m. None: the images alone set the "
+        "direction of travel. A dataset whose body origin is not on the rear axle breaks it in turns "
+        "(lever x turn angle): set None there.",
+    )
     min_keyframe_distance_m: float = Field(
         0.05,
         ge=0.0,
