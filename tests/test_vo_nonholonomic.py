@@ -89,7 +89,7 @@ def test_a_sigma_that_is_not_positive_and_finite_is_refused(sigma_m):
         nonholonomic_factor(1, 2, sigma_m)
 
 
-def lateral_rms_m(turn_deg: float, ratio: float | None, seed: int = 0) -> float:
+def lateral_rms_m(turn_deg: float, nonholonomic: bool, seed: int = 0) -> float:
     """RMS lateral position error (m, in the true body frame) of 40 keyframes 1.5 m apart along a street
     with a ``turn_deg`` turn, from exact projections plus 0.5 px noise."""
     rng = np.random.default_rng(seed)
@@ -101,7 +101,7 @@ def lateral_rms_m(turn_deg: float, ratio: float | None, seed: int = 0) -> float:
     side = rng.choice([-1.0, 1.0], along.size) * rng.uniform(6.0, 15.0, along.size)
     height = rng.uniform(0.0, 30.0, along.size)
     pts = np.column_stack([q[:, 0] - np.sin(qyaw) * side, q[:, 1] + np.cos(qyaw) * side, height])
-    ba = SlidingWindowBundle(K, T_BODY_CAMERA, T[0], BundleConfig(nonholonomic_sigma_ratio=ratio))
+    ba = SlidingWindowBundle(K, T_BODY_CAMERA, T[0], BundleConfig(nonholonomic=nonholonomic))
     for k in range(s.size):
         ids, px = observe(T[k], pts, rng, 0.5)
         ba.add_keyframe(k, ids, px, s[k] - s[k - 1] if k else 0.0)
@@ -112,7 +112,7 @@ def lateral_rms_m(turn_deg: float, ratio: float | None, seed: int = 0) -> float:
 
 @pytest.mark.parametrize("turn_deg", [0.0, 30.0])
 def test_the_constraint_removes_most_of_the_lateral_wander_and_does_not_bias_a_turn(turn_deg):
-    free = lateral_rms_m(turn_deg, None)
-    held = lateral_rms_m(turn_deg, BundleConfig().nonholonomic_sigma_ratio)
+    free = lateral_rms_m(turn_deg, False)
+    held = lateral_rms_m(turn_deg, True)
     assert held < 0.02
     assert held < 0.8 * free, (held, free)

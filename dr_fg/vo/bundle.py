@@ -7,8 +7,8 @@ The optimised variables are BODY poses ``X(k)`` (``T_world_body`` of keyframe k)
   landmark seen by at least two window keyframes, with Huber-robust pixel noise;
 - ``RangeFactorPose3`` between consecutive keyframes: the body displacement norm equals the integrated
   wheel distance. This fixes the monocular scale;
-- :func:`nonholonomic_factor` between consecutive keyframes (``BundleConfig.nonholonomic_sigma_ratio``;
-  None turns it off): the car does not move sideways. A forward camera sees a small
+- :func:`nonholonomic_factor` between consecutive keyframes (``BundleConfig.nonholonomic``,
+  ``nonholonomic_sigma_ratio``): the car does not move sideways. A forward camera sees a small
   sideways step of the camera much like a small turn (distant points move the same), so without it
   the keyframes wander laterally by centimetres (6 cm RMS on a synthetic street, 1.1 cm with it);
 - a tight ``PriorFactorPose3`` on the oldest window pose at its current estimate (the gauge: poses that
@@ -456,7 +456,7 @@ class SlidingWindowBundle:
                         gtsam.noiseModel.Isotropic.Sigma(1, sigma),
                     )
                 )
-                if cfg.nonholonomic_sigma_ratio is not None:
+                if cfg.nonholonomic:
                     graph.add(
                         nonholonomic_factor(
                             X(self._window[w - 1].serial),

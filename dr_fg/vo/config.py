@@ -91,15 +91,19 @@ class BundleConfig(BaseModel):
         "five simulated seeds (mean 0.179 -> 0.164 m).",
     )
     wheel_sigma_floor_m: float = Field(0.005, gt=0.0, description="Wheel-distance noise floor, m.")
-    nonholonomic_sigma_ratio: float | None = Field(
-        0.005,
-        gt=0.0,
+    nonholonomic: bool = Field(
+        True,
         description="Non-holonomic constraint between consecutive keyframes: the lateral component of "
         "their relative motion's twist (Pose3 log; zero on any constant-curvature arc of the rear-axle "
-        "centre, the body origin of the data format) has this noise as a fraction of the wheel distance "
-        "(0.005: 0.3 deg of sideslip), floored at wheel_sigma_floor_m. None: the images alone set the "
-        "direction of travel. A dataset whose body origin is not on the rear axle breaks it in turns "
-        "(lever x turn angle): set None there.",
+        "centre, the body origin of the data format) is held near zero. False: the images alone set the "
+        "direction of travel; use it for a dataset whose body origin is not on the rear axle (turns "
+        "then show lever x turn angle sideways).",
+    )
+    nonholonomic_sigma_ratio: float = Field(
+        0.005,
+        gt=0.0,
+        description="Its noise as a fraction of the wheel distance between the keyframes (0.005: 0.3 deg "
+        "of sideslip), floored at wheel_sigma_floor_m.",
     )
     min_keyframe_distance_m: float = Field(
         0.05,
