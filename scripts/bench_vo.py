@@ -174,7 +174,7 @@ def bench_rendered(n_frames: int, repeats: int) -> None:
         n = len(frames)
         t_det, _ = best_time(lambda fr=frames: detect_only(fr, n_corners), repeats)
         t_klt, _ = best_time(lambda fr=frames: plain_klt(fr, n_corners), repeats)
-        widths = (None, 640) if w > 640 else (None,)
+        widths = (0, 640) if w > 640 else (0,)
         for track_w in widths:
             cfg = FrontEndConfig(track_width_px=track_w)
             t_fe, tracks = best_time(lambda fr=frames, c=cfg: run_front_end(fr, c), repeats)

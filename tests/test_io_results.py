@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+import typing
 from datetime import datetime
 
 import numpy as np
@@ -11,10 +12,12 @@ import pytest
 from drive_factory import T0_GPS_S, expect_data_error
 from evo.core.trajectory import PoseTrajectory3D
 from evo.tools.file_interface import read_tum_trajectory_file, write_tum_trajectory_file
+from pydantic import BaseModel
 
 from dr_fg.errors import DataError
 from dr_fg.frames import rot_zyx
 from dr_fg.io.results import make_run_dir, read_tum, write_json, write_toml, write_tum
+from dr_fg.pipeline import RunConfig
 
 
 def trajectory(n: int = 50, seed: int = 11):
@@ -149,6 +152,24 @@ def test_write_json_converts_numpy_and_nan(tmp_path):
 def test_write_json_names_what_it_cannot_write(tmp_path):
     with pytest.raises(TypeError, match=r"\$\.a\[1\]: cannot write a set"):
         write_json(tmp_path / "x.json", {"a": [1, {2}]})
+
+
+def _optional_fields_with_a_default(model, where: str) -> list[str]:
+    """Settings that accept None but default to something else, in every nested config of ``model``."""
+    found = []
+    for name, field in type(model).model_fields.items():
+        value = getattr(model, name)
+        if isinstance(value, BaseModel):
+            found += _optional_fields_with_a_default(value, f"{where}.{name}")
+        elif type(None) in typing.get_args(field.annotation) and field.default is not None:
+            found.append(f"{where}.{name}")
+    return found
+
+
+def test_no_run_setting_needs_a_null_to_be_written():
+    # run.toml leaves None out (TOML has no null), so a setting whose None is not its default would come
+    # back as the default when a run is repeated from its run.toml
+    assert _optional_fields_with_a_default(RunConfig(), "RunConfig") == []
 
 
 def test_write_toml_round_trip(tmp_path):

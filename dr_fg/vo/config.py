@@ -25,11 +25,11 @@ class FrontEndConfig(BaseModel):
     )
     grid_cols: int = Field(8, ge=1, description="Bucketing grid columns: corners spread over the image.")
     grid_rows: int = Field(6, ge=1, description="Bucketing grid rows.")
-    track_width_px: int | None = Field(
+    track_width_px: int = Field(
         640,
-        ge=64,
+        ge=0,
         description="Tracking runs on the image resized to this width (aspect kept) when the image is "
-        "wider, so a 1280x960 frame costs what a 640x480 one does; None tracks at full resolution. "
+        "wider, so a 1280x960 frame costs what a 640x480 one does; 0 tracks at full resolution. "
         "Coordinates are always reported at full resolution.",
     )
     redetect_free_ratio: float = Field(

@@ -92,7 +92,7 @@ class FrontEnd:
         self.stats = FrontEndStatistics()
         w, h = calibration.width, calibration.height
         tw = self.config.track_width_px
-        self._track_size = (w, h) if tw is None or w <= tw else (tw, max(round(h * tw / w), 8))
+        self._track_size = (w, h) if tw == 0 or w <= tw else (tw, max(round(h * tw / w), 8))
         self._scale = np.array([self._track_size[0] / w, self._track_size[1] / h])  # x, y
         self._win = (self.config.klt_window_px, self.config.klt_window_px)
         self._next_id = 0
