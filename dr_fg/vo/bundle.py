@@ -7,10 +7,11 @@ The optimised variables are BODY poses ``X(k)`` (``T_world_body`` of keyframe k)
   landmark seen by at least two window keyframes, with Huber-robust pixel noise;
 - ``RangeFactorPose3`` between consecutive keyframes: the body displacement norm equals the integrated
   wheel distance. This fixes the monocular scale;
-- :func:`nonholonomic_factor` between consecutive keyframes (``BundleConfig.nonholonomic``,
-  ``nonholonomic_sigma_ratio``): the car does not move sideways. A forward camera sees a small
-  sideways step of the camera much like a small turn (distant points move the same), so without it
-  the keyframes wander laterally by centimetres (6 cm RMS on a synthetic street, 1.1 cm with it);
+- optionally (``BundleConfig.nonholonomic``, off by default) :func:`nonholonomic_factor` between
+  consecutive keyframes: the car does not move sideways. A forward camera sees a small sideways step
+  much like a small turn (distant points move the same), so without it the keyframes wander
+  laterally by centimetres (6 cm RMS on a synthetic street, 1.1 cm with it). It takes the body x
+  axis of ``T_body_camera`` as the direction of travel, so a mounting yaw error turns into drift;
 - a tight ``PriorFactorPose3`` on the oldest window pose at its current estimate (the gauge: poses that
   have left the window are final, and the oldest one anchors the rest).
 

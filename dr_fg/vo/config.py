@@ -92,12 +92,16 @@ class BundleConfig(BaseModel):
     )
     wheel_sigma_floor_m: float = Field(0.005, gt=0.0, description="Wheel-distance noise floor, m.")
     nonholonomic: bool = Field(
-        True,
+        False,
         description="Non-holonomic constraint between consecutive keyframes: the lateral component of "
         "their relative motion's twist (Pose3 log; zero on any constant-curvature arc of the rear-axle "
-        "centre, the body origin of the data format) is held near zero. False: the images alone set the "
-        "direction of travel; use it for a dataset whose body origin is not on the rear axle (turns "
-        "then show lever x turn angle sideways).",
+        "centre, the body origin of the data format) is held near zero. It removes the keyframes' "
+        "lateral wander (simulated drives with an exact calibration: vo 0.195 -> 0.127 m per 100 m over "
+        "five seeds), but it holds the body x axis of T_body_camera as the direction of travel, and a "
+        "camera yaw error then fights it: on the demo drive vo went 0.057 -> 0.149 m per 100 m with the "
+        "principal point 1 px off (0.08 deg) and 0.095 -> 1.755 with the mounting yaw 1 deg off. Off by "
+        "default; for a camera whose yaw against the body is known to a few hundredths of a degree and a "
+        "body origin on the rear axle (elsewhere turns show lever x turn angle sideways).",
     )
     nonholonomic_sigma_ratio: float = Field(
         0.005,
