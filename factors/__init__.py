@@ -1,16 +1,18 @@
-"""Custom GTSAM factors of the joint dead-reckoning graph: pure numpy residuals plus thin adapters.
+"""Custom GTSAM factors of the joint graph and the VO bundle: pure numpy residuals plus thin adapters.
 
 Every factor is a pure function ``<module>.residual(measurement, *states, jacobians=True) -> (e, J...)``
 with analytical Jacobians, and a ``gtsam.CustomFactor`` adapter that calls it, filling the Jacobians only
 when gtsam asks for them. ``<module>.measurement(...)`` validates the inputs and precomputes the
-constants. Inputs that are NaN/inf, a time step ``dt <= 0`` or a zero-length line of sight raise
-``ValueError``. Every factory takes any gtsam noise model of the right dimension, robust ones included.
+constants (the non-holonomic factor has no measurement: its residual takes the states alone).
+Inputs that are NaN/inf, a time step ``dt <= 0`` or a zero-length line of sight raise ``ValueError``.
+Every factory takes any gtsam noise model of the right dimension, robust ones included.
 
 Key types
 ---------
 - pose ``X``: ``gtsam.Pose3`` holding ``R_enu_body = Rz(yaw) Ry(pitch) Rx(roll)`` and ``p_enu`` (m).
 - wheel-speed scale ``S`` (unitless), gyro yaw-rate bias ``B`` (rad/s), gyro scale correction ``G``
-  (unitless), receiver clock drift ``D = c*dtr_dot`` (m/s) and drift slope ``A`` (m/s^2): plain
+  (unitless), receiver clock drift ``D = c*dtr_dot`` (m/s), drift slope ``A`` (m/s^2) and crab angle
+  ``C`` (rad, the body's travel direction against its x axis): plain
   doubles (``values.insert(key, 1.0)``, ``values.atDouble(key)``).
 
 Jacobians are w.r.t. gtsam's tangent spaces: Pose3 ``[omega, v]`` with ``R <- R Exp(omega)``,
@@ -39,6 +41,9 @@ lever_arm_body_m=None, omega_body_radps=None)``
     with the gyro scale-factor correction ``G`` (key ``scale_i``; 0 without it).
 ``clock_drift_factor(D_i, D_j, A_i, dt_s, noise)``
     1 row, m/s: ``e = D_j - D_i - A_i dt``.
+``nonholonomic_factor(X_i, X_j, C, noise)``
+    1 row, m: ``e = [-sin C, cos C, 0] . (R_i^T + R_j^T)(p_j - p_i) / 2``, the lateral travel against
+    the crab angle ``C`` (rad; a double); zero on any constant-curvature arc of the body origin.
 
 Cost
 ----
@@ -54,6 +59,7 @@ This package depends on gtsam and numpy only.
 from factors.clock import clock_drift_factor
 from factors.doppler import DopplerRangeRateFactor, doppler_epoch_factor, doppler_factor
 from factors.gyro import gyro_propagation_factor
+from factors.nonholonomic import nonholonomic_factor
 from factors.wheel import wheel_speed_factor
 
 __all__ = [
@@ -62,5 +68,6 @@ __all__ = [
     "doppler_epoch_factor",
     "doppler_factor",
     "gyro_propagation_factor",
+    "nonholonomic_factor",
     "wheel_speed_factor",
 ]

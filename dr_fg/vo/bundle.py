@@ -7,11 +7,14 @@ The optimised variables are BODY poses ``X(k)`` (``T_world_body`` of keyframe k)
   landmark seen by at least two window keyframes, with Huber-robust pixel noise;
 - ``RangeFactorPose3`` between consecutive keyframes: the body displacement norm equals the integrated
   wheel distance. This fixes the monocular scale;
-- optionally (``BundleConfig.nonholonomic``, off by default) :func:`nonholonomic_factor` between
-  consecutive keyframes: the car does not move sideways. A forward camera sees a small sideways step
-  much like a small turn (distant points move the same), so without it the keyframes wander
-  laterally by centimetres (6 cm RMS on a synthetic street, 1.1 cm with it). It takes the body x
-  axis of ``T_body_camera`` as the direction of travel, so a mounting yaw error turns into drift;
+- with ``BundleConfig.nonholonomic``, :func:`factors.nonholonomic_factor` over the window's
+  keyframes (a row per consecutive pair): the car does not move sideways. A forward camera sees a
+  small sideways step much like a small turn (distant points move the same), so without it the
+  keyframes wander laterally by centimetres (6 cm RMS on a synthetic street, 1.1 cm with it). The
+  travel direction it holds is the crab angle ``C`` against the body x axis, one more unknown of every
+  window (prior: its last estimate, ``crab_walk_deg``): a ``T_body_camera`` whose yaw is e too far
+  left gives body poses that travel at +e against their x axis, and a constraint along body x would
+  fight the images;
 - a tight ``PriorFactorPose3`` on the oldest window pose at its current estimate (the gauge: poses that
   have left the window are final, and the oldest one anchors the rest).
 
@@ -41,9 +44,10 @@ from gtsam.symbol_shorthand import L, X
 from dr_fg.vo import geometry
 from dr_fg.vo.config import BundleConfig
 from dr_fg.vo.motion_prior import disagrees, misses_wheel, on_wheel_path, turns_too_far
+from factors import nonholonomic_factor
 
 GAUGE_SIGMA = 1e-6  # rad and m: the oldest window pose is held fixed
-FREE_SIGMA = 1e3  # rad or m: a row of the non-holonomic factor that constrains nothing
+CRAB = gtsam.symbol("c", 0)  # the crab angle of the non-holonomic factors, shared by every window
 TWO_VIEW_RANSAC_PX = 1.0  # Sampson threshold of the start-up essential matrix, undistorted pixels
 # An adjustment may move a pose that sat near the motion-prior tolerance slightly past it; only a move
 # past this multiple of the tolerance is taken as divergence.
@@ -82,6 +86,7 @@ class BundleStatistics:
     ``n_rejected_optimisations`` counts optimisations whose result was discarded for contradicting it.
     ``n_wheel_placed`` counts PnP poses whose position missed the wheel displacement while their rotation
     was plausible: they were moved onto the wheel path and their rotation solved again from there.
+    ``crab_rad`` is the non-holonomic factors' crab angle after each keyframe's adjustment.
     """
 
     frame_index: list[int] = field(default_factory=list)
@@ -96,34 +101,11 @@ class BundleStatistics:
     n_rejected_two_view: int = 0
     n_rejected_optimisations: int = 0
     n_wheel_placed: int = 0
+    crab_rad: list[float] = field(default_factory=list)  # estimate after each keyframe (NaN: not used)
 
     @property
     def n_reinitialisations(self) -> int:
         return self.init.count("reinit")
-
-
-def nonholonomic_factor(key_i: int, key_j: int, sigma_m: float) -> gtsam.BetweenFactorPose3:
-    """The car does not move sideways between body poses ``key_i`` and ``key_j``.
-
-    A ``BetweenFactorPose3`` with the identity as measurement, so its error is the twist
-    ``Log(X_i^-1 X_j) = [omega, v]`` (gtsam's Pose3 local coordinates are the exponential map). On any
-    constant-curvature arc of the body origin (the rear-axle centre in the data format) the twist is a
-    rotation about body z plus a velocity along body x, so its lateral row ``v_y`` is zero; the factor
-    gives it ``sigma_m`` (m) and leaves the other five rows free: the images and the wheel distance set
-    those, and the vertical row is not zero on a car that pitches on its suspension (0.15 deg per m/s^2
-    of acceleration is 2.6 mm per metre). Roll does not move ``v_y``. A body origin a distance L ahead of
-    the axle would show ``v_y = L * dyaw``.
-
-    Raises
-    ------
-    ValueError
-        If ``sigma_m`` is not a positive finite number.
-    """
-    if not (np.isfinite(sigma_m) and sigma_m > 0.0):
-        raise ValueError(f"non-holonomic sigma must be a positive finite number of metres, got {sigma_m}")
-    sigmas = np.full(6, FREE_SIGMA)
-    sigmas[4] = sigma_m
-    return gtsam.BetweenFactorPose3(key_i, key_j, gtsam.Pose3(), gtsam.noiseModel.Diagonal.Sigmas(sigmas))
 
 
 def propagate(T_world_body: np.ndarray, distance_m: float) -> np.ndarray:
@@ -167,6 +149,7 @@ class SlidingWindowBundle:
         self._final: list[_Keyframe] = []
         self._landmarks: dict[int, np.ndarray] = {}
         self._serial = 0
+        self._crab_rad = 0.0
         self.stats = BundleStatistics()
 
     # ------------------------------------------------------------------ public
@@ -457,14 +440,8 @@ class SlidingWindowBundle:
                         gtsam.noiseModel.Isotropic.Sigma(1, sigma),
                     )
                 )
-                if cfg.nonholonomic:
-                    graph.add(
-                        nonholonomic_factor(
-                            X(self._window[w - 1].serial),
-                            X(k.serial),
-                            max(cfg.nonholonomic_sigma_ratio * d, cfg.wheel_sigma_floor_m),
-                        )
-                    )
+        if cfg.nonholonomic:
+            self._add_nonholonomic(graph, values)
         for i in usable:
             values.insert(L(i), self._landmarks[i])
         for w, k in enumerate(self._window):
@@ -479,6 +456,8 @@ class SlidingWindowBundle:
                 ordering.push_back(L(i))
             for k in self._window:
                 ordering.push_back(X(k.serial))
+            if cfg.nonholonomic:
+                ordering.push_back(CRAB)
             params.setOrdering(ordering)
         try:
             result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
@@ -497,9 +476,23 @@ class SlidingWindowBundle:
                 k.T_world_body = T
             for i in usable:
                 self._landmarks[i] = result.atPoint3(L(i))
+            if cfg.nonholonomic:
+                self._crab_rad = result.atDouble(CRAB)
         p_used = np.stack([self._landmarks[i] for i in usable]) if usable else np.zeros((0, 3))
         n_culled, rms = self._cull(kf_u, ids_u, px_u, p_used[np.searchsorted(uniq[ok], ids_u)])
         self._record(len(usable), int(ids_u.size), n_culled, rms, ba_ms)
+
+    def _add_nonholonomic(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
+        """The window's non-holonomic factor (one chain over its keyframes) and the crab angle with its
+        prior at the last estimate."""
+        cfg = self.config
+        d = np.abs([k.wheel_distance_m for k in self._window[1:]])
+        sigmas = np.maximum(cfg.nonholonomic_sigma_ratio * d, cfg.wheel_sigma_floor_m)
+        keys = [X(k.serial) for k in self._window]
+        graph.add(nonholonomic_factor(keys, CRAB, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+        values.insert(CRAB, self._crab_rad)
+        walk = gtsam.noiseModel.Isotropic.Sigma(1, np.radians(cfg.crab_walk_deg))
+        graph.add(gtsam.PriorFactorDouble(CRAB, self._crab_rad, walk))
 
     def _contradicts_prior(self, T_after: np.ndarray, T_before: np.ndarray) -> bool:
         """Whether an optimisation left a consecutive window pair contradicting the motion prior (with
@@ -569,3 +562,4 @@ class SlidingWindowBundle:
         s.n_culled_observations.append(n_culled)
         s.reprojection_rms_px.append(rms)
         s.ba_ms.append(ba_ms)
+        s.crab_rad.append(self._crab_rad if self.config.nonholonomic else float("nan"))

@@ -92,22 +92,24 @@ class BundleConfig(BaseModel):
     )
     wheel_sigma_floor_m: float = Field(0.005, gt=0.0, description="Wheel-distance noise floor, m.")
     nonholonomic: bool = Field(
-        False,
-        description="Non-holonomic constraint between consecutive keyframes: the lateral component of "
-        "their relative motion's twist (Pose3 log; zero on any constant-curvature arc of the rear-axle "
-        "centre, the body origin of the data format) is held near zero. It removes the keyframes' "
-        "lateral wander (simulated drives with an exact calibration: vo 0.195 -> 0.127 m per 100 m over "
-        "five seeds), but it holds the body x axis of T_body_camera as the direction of travel, and a "
-        "camera yaw error then fights it: on the demo drive vo went 0.057 -> 0.149 m per 100 m with the "
-        "principal point 1 px off (0.08 deg) and 0.095 -> 1.755 with the mounting yaw 1 deg off. Off by "
-        "default; for a camera whose yaw against the body is known to a few hundredths of a degree and a "
-        "body origin on the rear axle (elsewhere turns show lever x turn angle sideways).",
+        True,
+        description="Non-holonomic constraint between consecutive keyframes (factors.nonholonomic_factor): "
+        "no lateral travel against the crab angle, an unknown of each window (a camera whose mounting "
+        "yaw is off gives body poses that travel at that angle). It removes the keyframes' lateral "
+        "wander. False: the images alone set the direction of travel; also the setting for a dataset "
+        "whose body origin is not on the rear axle (turns then show lever x sin(turn) sideways).",
     )
     nonholonomic_sigma_ratio: float = Field(
         0.005,
         gt=0.0,
         description="Its noise as a fraction of the wheel distance between the keyframes (0.005: 0.3 deg "
         "of sideslip), floored at wheel_sigma_floor_m.",
+    )
+    crab_walk_deg: float = Field(
+        0.05,
+        gt=0.0,
+        description="The crab angle's prior in each window: its estimate from the previous window with "
+        "this sigma, deg (the first window starts from 0).",
     )
     min_keyframe_distance_m: float = Field(
         0.05,
