@@ -1,6 +1,6 @@
 """Non-holonomic factor: a car does not move sideways, up to a constant crab angle.
 
-Residual, in metres (1 row)::
+Residual, in metres, one row per consecutive pair (i, j = i + 1) of a chain of poses::
 
     u = (R_i^T + R_j^T) (p_j - p_i) / 2
     e = -sin(c) u_x + cos(c) u_y
