@@ -143,6 +143,7 @@ def test_simulate_run_evaluate_view_report(tmp_path):
     assert vo_stats["tracks_per_frame"] > 50 and 0.5 < vo_stats["inlier_ratio"] <= 1.0
     assert 0.0 < vo_stats["reprojection_rms_px"] < 2.0
     assert {"n_keyframes", "n_rejected_pnp", "n_wheel_placed", "n_reinitialisations"} <= set(vo_stats)
+    assert abs(vo_stats["crab_deg"]) < 0.2
 
     res = dr_fg("evaluate", str(drive), str(run_dir), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr

@@ -76,6 +76,7 @@ def test_statistics_tracks_and_progress(drive, result):
     assert st["tracks_per_frame"] >= 150 and st["inlier_ratio"] >= 0.8
     assert 0.1 < st["reprojection_rms_px"] < 1.0
     assert st["landmarks_per_window"] > 100
+    assert abs(st["crab_deg"]) < 0.1  # the camera is mounted as its calibration says
     assert st["ba_ms_per_frame"] > 0 and st["frontend_ms_per_frame"] > 0
     assert len(res.tracks) == len(frames) and res.tracks[0].status == "started"
     assert seen == [(i, len(frames)) for i in range(len(frames))]
