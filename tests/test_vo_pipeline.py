@@ -3,11 +3,13 @@ trajectory."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from test_vo_scenes import T_BODY_CAMERA, MemoryFrames, rendered_drive
 
-from dr_fg.frames import wrap_angle, yaw_pitch_roll
+from dr_fg.frames import rot_zyx, wrap_angle, yaw_pitch_roll
 from dr_fg.vo.pipeline import run_vo
 
 SPEED_MPS = 8.0
@@ -58,12 +60,36 @@ def test_heading_drift_and_position_error_are_small(drive, result):
 def test_camera_pose_is_the_body_pose_through_the_extrinsic(drive, result):
     frames, T, _ = drive
     res, _ = result
-    np.testing.assert_allclose(res.R_enu_camera, res.R_enu_body @ T_BODY_CAMERA[:3, :3], atol=1e-12)
-    np.testing.assert_allclose(
-        res.p_enu_camera_m, res.p_enu_m + res.R_enu_body @ T_BODY_CAMERA[:3, 3], atol=1e-12
-    )
+    E = res.T_body_camera
+    np.testing.assert_allclose(res.R_enu_camera, res.R_enu_body @ E[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(res.p_enu_camera_m, res.p_enu_m + res.R_enu_body @ E[:3, 3], atol=1e-12)
+    # mounted as calibrated: the extrinsic is the calibration's, turned by the small crab estimate
+    turn = np.degrees(np.arccos(np.clip((np.trace(E[:3, :3] @ T_BODY_CAMERA[:3, :3].T) - 1) / 2, -1, 1)))
+    assert turn < 0.1
     T_cam_true = T @ T_BODY_CAMERA
     assert np.linalg.norm(res.p_enu_camera_m - T_cam_true[:, :3, 3], axis=1).max() < 0.02 * 52.8
+
+
+def test_a_camera_mounted_1_deg_off_gives_the_car_heading_and_the_mounting(drive):
+    # the calibration says the camera looks 1 deg further left than it does
+    frames, T, s = drive
+    wrong = T_BODY_CAMERA.copy()
+    wrong[:3, :3] = rot_zyx(np.radians(1.0), 0.0, 0.0) @ T_BODY_CAMERA[:3, :3]
+    off = MemoryFrames(frames.t_s, frames.images, replace(frames.calibration, T_body_camera=wrong))
+    res = run_vo(off, *constant_wheel(off), initial_R_enu_body=T[0, :3, :3], initial_p_enu_m=T[0, :3, 3])
+    np.testing.assert_allclose(res.stats["crab_deg"], 1.0, atol=0.2)
+    # the mounting comes back within the crab error
+    back = np.degrees(np.arctan2(*(res.T_body_camera[:3, :3] @ T_BODY_CAMERA[:3, :3].T)[[1, 0], 0]))
+    assert abs(back) < 0.2
+    # the body x axis is the direction of travel: on the last straight (from 40 m) the chord runs along
+    # the mean body yaw; the whole VO is turned by the start, whose given attitude went through the
+    # wrong mounting
+    last = s >= 40.0
+    chord = res.p_enu_m[last][-1] - res.p_enu_m[last][0]
+    body_yaw = np.unwrap(yaw_pitch_roll(res.R_enu_body[last])[0]).mean()
+    assert abs(np.degrees(wrap_angle(np.arctan2(chord[1], chord[0]) - body_yaw))) < 0.2
+    dyaw = yaw_error_deg(res.R_enu_body, T[:, :3, :3])
+    assert np.abs(dyaw - 1.0).max() < 0.5
 
 
 def test_statistics_tracks_and_progress(drive, result):

@@ -236,6 +236,12 @@ class SlidingWindowBundle:
         return self._window[-1].frame_index, self._window[-1].T_world_body.copy()
 
     @property
+    def crab_rad(self) -> float:
+        """The non-holonomic factors' crab angle (rad): the direction of travel against the body x axis
+        that ``T_body_camera`` gives; 0 without the constraint."""
+        return self._crab_rad
+
+    @property
     def n_landmarks(self) -> int:
         """Landmarks currently held (triangulated and still observed in the window)."""
         return len(self._landmarks)

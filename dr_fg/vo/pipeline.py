@@ -26,7 +26,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from dr_fg.errors import DataError
+from dr_fg.frames import rot_zyx
 from dr_fg.io.containers import CameraCalibration, check_finite, check_time
+from dr_fg.vo import geometry
 from dr_fg.vo.bundle import SlidingWindowBundle, propagate
 from dr_fg.vo.config import VoConfig
 from dr_fg.vo.frontend import STATUS_FAILED, STATUS_STARTED, STATUS_STATIONARY, FrameTracks, FrontEnd
@@ -47,15 +49,19 @@ class FrameSource(Protocol):
 @dataclass(frozen=True)
 class VoResult:
     """Visual odometry at every frame time, in the VO's own frame (the ENU-aligned frame in which the
-    first frame's body pose is the given initial pose).
+    first frame's body pose is the given initial pose, up to the mounting yaw below).
 
     Attributes
     ----------
     t_s : (N,) frame times, s.
-    R_enu_body : (N, 3, 3) body attitude.
+    R_enu_body : (N, 3, 3) body attitude: the camera attitude through ``T_body_camera``, so body x is
+        the direction of travel even when the calibration's mounting yaw is off.
     p_enu_m : (N, 3) body origin, m.
     R_enu_camera : (N, 3, 3) camera attitude (OpenCV camera axes).
     p_enu_camera_m : (N, 3) camera centre, m.
+    T_body_camera : (4, 4) the extrinsic relating the camera and body poses above: the calibration's,
+        turned about body z by minus the bundle's final crab angle (``stats["crab_deg"]``) when the
+        non-holonomic constraint is on.
     is_keyframe : (N,) frames that were bundle-adjusted keyframes.
     is_located : (N,) frames with a measured pose (keyframes and PnP-located frames; the rest are
         interpolated or propagated).
@@ -70,6 +76,7 @@ class VoResult:
     p_enu_m: np.ndarray
     R_enu_camera: np.ndarray
     p_enu_camera_m: np.ndarray
+    T_body_camera: np.ndarray
     is_keyframe: np.ndarray
     is_located: np.ndarray
     status: np.ndarray
@@ -247,6 +254,11 @@ def run_vo(
     anchors = np.array(sorted(final))
     T = _interpolate(t_s, s_m, anchors, np.stack([final[i] for i in anchors.tolist()]))
     T_cam = T @ T_body_camera
+    # The body poses of a camera whose calibrated mounting yaw is off travel at the crab angle against
+    # their x axis: turn them (about their origin) so that x is the car's direction of travel again.
+    turn = np.eye(4)
+    turn[:3, :3] = rot_zyx(bundle.crab_rad if bundle is not None else 0.0, 0.0, 0.0)
+    T = T @ turn
 
     status = np.array([ft.status for ft in tracks])
     is_kf = np.zeros(n, dtype=bool)
@@ -289,6 +301,7 @@ def run_vo(
         p_enu_m=T[:, :3, 3].copy(),
         R_enu_camera=T_cam[:, :3, :3].copy(),
         p_enu_camera_m=T_cam[:, :3, 3].copy(),
+        T_body_camera=geometry.invert(turn) @ T_body_camera,
         is_keyframe=is_kf,
         is_located=is_located,
         status=status,
