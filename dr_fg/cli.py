@@ -193,6 +193,12 @@ def _run(
     return output
 
 
+# A VO crab angle from this on is taken as a mounting error worth a line under the table, deg: the
+# estimate scatters by ~0.1 deg on a short drive with small images (0.12 on the CLI test's 120 m at
+# 160 x 120), and the joint graph is already hurt by 0.08 deg (README, miscalibrated camera).
+MOUNTING_NOTE_DEG = 0.2
+
+
 def _fmt(value, spec: str) -> str:
     """A figure for the table; n/a where it has no value (a drive shorter than one 100 m piece)."""
     return "n/a" if value is None else format(value, spec)
@@ -222,6 +228,13 @@ def _print_table(metrics: dict) -> None:
             f"{n}: {100 * v['fraction']:.0f}%" for n, v in per_n.items() if v["epochs"] and int(n) > 0
         )
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
+    crab = metrics.get("diagnostics", {}).get("vo", {}).get("crab_deg")
+    if crab is not None and abs(crab) >= MOUNTING_NOTE_DEG:
+        console.print(
+            f"note: the VO travels {crab:+.2f} deg off the x axis that T_body_camera gives the body; it "
+            "turned its attitudes by that, the joint graph does not (the mounting it found: "
+            "diagnostics.vo.T_body_camera in metrics.json)"
+        )
 
 
 @app.command()

@@ -245,12 +245,15 @@ def _start_yaw(ctx: RunContext, rel: Trajectory, fixes) -> float:
 
 def vo_statistics(ctx: RunContext) -> dict:
     """The VO's scalar tracking and back-end statistics (:func:`dr_fg.vo.pipeline.run_vo`), JSON-ready
-    (NaN as None)."""
+    (NaN as None), and the camera mounting it found (``T_body_camera``, 4x4 row-major: the drive's,
+    turned by its crab angle)."""
+    res = ctx.vo()
     out = {}
-    for key, value in ctx.vo().stats.items():
+    for key, value in res.stats.items():
         if np.ndim(value) == 0:
             value = value.item() if isinstance(value, np.generic) else value
             out[key] = None if isinstance(value, float) and not np.isfinite(value) else value
+    out["T_body_camera"] = res.T_body_camera.tolist()
     return out
 
 

@@ -13,6 +13,7 @@ import pytest
 from drive_factory import make_drive, replace_row, write_toml
 
 from dr_fg import __version__
+from dr_fg.cli import _print_table
 
 
 def dr_fg(*args: str, tmp_path) -> subprocess.CompletedProcess:
@@ -144,6 +145,12 @@ def test_simulate_run_evaluate_view_report(tmp_path):
     assert 0.0 < vo_stats["reprojection_rms_px"] < 2.0
     assert {"n_keyframes", "n_rejected_pnp", "n_wheel_placed", "n_reinitialisations"} <= set(vo_stats)
     assert abs(vo_stats["crab_deg"]) < 0.2
+    # the mounting it found is the drive's, turned by that small crab angle
+    calibrated = np.array(tomllib.loads((drive / "dataset.toml").read_text())["camera"]["T_body_camera"])
+    found = np.array(vo_stats["T_body_camera"])
+    cos_turn = (np.trace(found[:3, :3] @ calibrated[:3, :3].T) - 1.0) / 2.0
+    assert np.degrees(np.arccos(min(cos_turn, 1.0))) < 0.2
+    assert "note: the VO travels" not in res.stdout
 
     res = dr_fg("evaluate", str(drive), str(run_dir), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -201,3 +208,13 @@ def test_run_takes_a_config_file_and_the_no_vo_ablation(tmp_path):
     assert res.returncode == 1
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and str(cfg) in lines[0] and "lag_s" in lines[0], res.stderr
+
+
+@pytest.mark.parametrize(("crab_deg", "noted"), [(0.98, True), (-0.3, True), (0.04, False), (None, False)])
+def test_the_table_notes_a_camera_mounting_error(capsys, crab_deg, noted):
+    metrics = {"drive": {"name": "d"}, "methods": {}, "diagnostics": {"vo": {"crab_deg": crab_deg}}}
+    _print_table(metrics)
+    out = capsys.readouterr().out
+    assert ("note: the VO travels" in out) is noted
+    if noted:
+        assert f"{crab_deg:+.2f} deg" in out

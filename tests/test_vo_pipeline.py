@@ -54,7 +54,11 @@ def test_heading_drift_and_position_error_are_small(drive, result):
     err = np.linalg.norm(res.p_enu_m - T[:, :3, 3], axis=1)
     assert err[-1] < 0.02 * s[-1]
     assert err.max() < 0.02 * s[-1]
-    np.testing.assert_allclose(res.p_enu_m[0], T[0, :3, 3], atol=1e-9)
+    # the first camera pose is the given body pose through the calibrated mounting; the body origin
+    # then follows through the mounting found, within the lever arm turned by the crab angle
+    np.testing.assert_allclose(res.p_enu_camera_m[0], (T[0] @ T_BODY_CAMERA)[:3, 3], atol=1e-9)
+    lever_turn_m = np.linalg.norm(T_BODY_CAMERA[:3, 3]) * abs(np.radians(res.stats["crab_deg"]))
+    assert np.linalg.norm(res.p_enu_m[0] - T[0, :3, 3]) <= lever_turn_m + 1e-9
 
 
 def test_camera_pose_is_the_body_pose_through_the_extrinsic(drive, result):

@@ -48,8 +48,9 @@ class FrameSource(Protocol):
 
 @dataclass(frozen=True)
 class VoResult:
-    """Visual odometry at every frame time, in the VO's own frame (the ENU-aligned frame in which the
-    first frame's body pose is the given initial pose, up to the mounting yaw below).
+    """Visual odometry at every frame time, in the VO's own frame: the ENU-aligned frame in which the
+    first frame's camera pose is the given initial body pose through the calibrated ``T_body_camera``
+    (so the first body pose is the given one up to the mounting correction below).
 
     Attributes
     ----------
@@ -60,8 +61,8 @@ class VoResult:
     R_enu_camera : (N, 3, 3) camera attitude (OpenCV camera axes).
     p_enu_camera_m : (N, 3) camera centre, m.
     T_body_camera : (4, 4) the extrinsic relating the camera and body poses above: the calibration's,
-        turned about body z by minus the bundle's final crab angle (``stats["crab_deg"]``) when the
-        non-holonomic constraint is on.
+        its rotation turned about body z by minus the bundle's final crab angle (``stats["crab_deg"]``,
+        0 without the non-holonomic constraint) and its lever arm kept.
     is_keyframe : (N,) frames that were bundle-adjusted keyframes.
     is_located : (N,) frames with a measured pose (keyframes and PnP-located frames; the rest are
         interpolated or propagated).
@@ -255,10 +256,12 @@ def run_vo(
     T = _interpolate(t_s, s_m, anchors, np.stack([final[i] for i in anchors.tolist()]))
     T_cam = T @ T_body_camera
     # The body poses of a camera whose calibrated mounting yaw is off travel at the crab angle against
-    # their x axis: turn them (about their origin) so that x is the car's direction of travel again.
-    turn = np.eye(4)
-    turn[:3, :3] = rot_zyx(bundle.crab_rad if bundle is not None else 0.0, 0.0, 0.0)
-    T = T @ turn
+    # their x axis: the mounting's rotation is turned by it (its lever arm, measured, is kept), and the
+    # body poses follow from the camera poses through that mounting, x along the car's travel again.
+    found = T_body_camera.copy()
+    crab = bundle.crab_rad if bundle is not None else 0.0
+    found[:3, :3] = rot_zyx(-crab, 0.0, 0.0) @ T_body_camera[:3, :3]
+    T = T_cam @ geometry.invert(found)
 
     status = np.array([ft.status for ft in tracks])
     is_kf = np.zeros(n, dtype=bool)
@@ -301,7 +304,7 @@ def run_vo(
         p_enu_m=T[:, :3, 3].copy(),
         R_enu_camera=T_cam[:, :3, :3].copy(),
         p_enu_camera_m=T_cam[:, :3, 3].copy(),
-        T_body_camera=geometry.invert(turn) @ T_body_camera,
+        T_body_camera=found,
         is_keyframe=is_kf,
         is_located=is_located,
         status=status,
