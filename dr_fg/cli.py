@@ -193,9 +193,9 @@ def _run(
     return output
 
 
-# A VO crab angle from this on is taken as a mounting error worth a line under the table, deg: the
-# estimate scatters by ~0.1 deg on a short drive with small images (0.12 on the CLI test's 120 m at
-# 160 x 120), and the joint graph is already hurt by 0.08 deg (README, miscalibrated camera).
+# A VO crab angle from this on is taken as a mounting error worth a line under the table, deg: with an
+# exact mounting it came out at 0.12 deg on the CLI test's 120 m drive at 160 x 120, and the joint graph
+# is already hurt by 0.08 deg (README, miscalibrated camera).
 MOUNTING_NOTE_DEG = 0.2
 
 

@@ -50,14 +50,14 @@ def test_the_constraint_removes_most_of_the_lateral_wander_and_does_not_bias_a_t
     held, ba = street_run(turn_deg, BundleConfig(nonholonomic=True))
     assert held < 0.02
     assert held < 0.8 * free, (held, free)
-    assert abs(np.degrees(ba.stats.crab_rad[-1])) < 0.1
+    assert abs(np.degrees(ba.crab_rad)) < 0.1
 
 
 def test_a_camera_mounted_1_deg_off_is_taken_up_by_the_crab_angle():
     held, ba = street_run(30.0, BundleConfig(nonholonomic=True), mount_yaw_deg=1.0)
     # T_body_camera says the camera looks 1 deg left of where it does: body x is 1 deg right of the
     # car's axis, and the body poses travel at +1 deg against it
-    np.testing.assert_allclose(np.degrees(ba.stats.crab_rad[-1]), 1.0, atol=0.15)
+    np.testing.assert_allclose(np.degrees(ba.crab_rad), 1.0, atol=0.15)
     free, _ = street_run(30.0, BundleConfig(nonholonomic=False), mount_yaw_deg=1.0)
     assert held < 0.02 and held < free, (held, free)
     # a constraint held along body x (the crab angle kept at 0) fights the images instead

@@ -46,9 +46,10 @@ class CorrectionConfig(StagedConfig):
         True,
         description="Compare the absolute headings (directions of travel, from Doppler) with the "
         "relative trajectory's attitude yaw plus its crab angle (crab_angle_rad: how its own travel "
-        "runs against its attitude; ~0 for a car, the camera's yaw misalignment for a VO). Without it "
-        "the correction turns a misalignment into cross-track drift: 1 px of principal point "
-        "(0.08 deg) took vo+gps-tc on the demo drive from 0.08 to 0.20 m per 100 m.",
+        "runs against its attitude; ~0 for a car, the camera's yaw misalignment for a VO that does not "
+        "remove it itself). Without it the correction turns a misalignment into cross-track drift: with "
+        "the demo drive's camera mounting 1 deg off, vo+gps-tc is 0.077 m per 100 m with it and 0.095 "
+        "without, although the VO's non-holonomic constraint already takes up most of the angle.",
     )
     gate_outliers: bool = Field(
         True,

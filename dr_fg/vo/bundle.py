@@ -10,7 +10,8 @@ The optimised variables are BODY poses ``X(k)`` (``T_world_body`` of keyframe k)
 - with ``BundleConfig.nonholonomic``, :func:`factors.nonholonomic_factor` over the window's
   keyframes (a row per consecutive pair): the car does not move sideways. A forward camera sees a
   small sideways step much like a small turn (distant points move the same), so without it the
-  keyframes wander laterally by centimetres (6 cm RMS on a synthetic street, 1.1 cm with it). The
+  keyframes wander laterally (on the demo drive a 6.5 cm step within 0.27 s; on synthetic streets
+  0.9 cm RMS, 0.37 cm with it). The
   travel direction it holds is the crab angle ``C`` against the body x axis, one more unknown of every
   window (prior: its last estimate, ``crab_walk_deg``): a ``T_body_camera`` whose yaw is e too far
   left gives body poses that travel at +e against their x axis, and a constraint along body x would
@@ -86,7 +87,6 @@ class BundleStatistics:
     ``n_rejected_optimisations`` counts optimisations whose result was discarded for contradicting it.
     ``n_wheel_placed`` counts PnP poses whose position missed the wheel displacement while their rotation
     was plausible: they were moved onto the wheel path and their rotation solved again from there.
-    ``crab_rad`` is the non-holonomic factors' crab angle after each keyframe's adjustment.
     """
 
     frame_index: list[int] = field(default_factory=list)
@@ -101,7 +101,6 @@ class BundleStatistics:
     n_rejected_two_view: int = 0
     n_rejected_optimisations: int = 0
     n_wheel_placed: int = 0
-    crab_rad: list[float] = field(default_factory=list)  # estimate after each keyframe (NaN: not used)
 
     @property
     def n_reinitialisations(self) -> int:
@@ -568,4 +567,3 @@ class SlidingWindowBundle:
         s.n_culled_observations.append(n_culled)
         s.reprojection_rms_px.append(rms)
         s.ba_ms.append(ba_ms)
-        s.crab_rad.append(self._crab_rad if self.config.nonholonomic else float("nan"))

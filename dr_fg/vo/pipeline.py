@@ -202,8 +202,8 @@ def run_vo(
     ``n_stationary_frames``, ``n_reinitialisations``, ``n_failed_optimisations``,
     ``n_rejected_optimisations``, ``n_rejected_pnp``, ``n_rejected_two_view`` (poses rejected by the
     wheel-distance motion prior or for lack of support, see :class:`dr_fg.vo.bundle.BundleStatistics`),
-    ``n_wheel_placed`` (PnP or two-view poses whose rotation was kept and whose position was put on the
-    wheel path, because it missed the wheel displacement),
+    ``n_wheel_placed`` (PnP poses whose rotation was kept and whose position was put on the wheel path,
+    because it missed the wheel displacement),
     ``n_prior_keyframes`` (keyframes started at the wheel-propagated pose), ``crab_deg`` (the
     non-holonomic factors' crab angle at the end; NaN without them), ``tracks_per_frame``
     (mean), ``inlier_ratio`` (mean), ``reprojection_rms_px`` (median over windows),
@@ -286,7 +286,7 @@ def run_vo(
         "n_rejected_two_view": bs.n_rejected_two_view if bs else 0,
         "n_wheel_placed": bs.n_wheel_placed if bs else 0,
         "n_prior_keyframes": bs.init.count("prior") if bs else 0,
-        "crab_deg": float(np.degrees(bs.crab_rad[-1])) if bs and bs.crab_rad else float("nan"),
+        "crab_deg": float(np.degrees(crab)) if bs and config.bundle.nonholonomic else float("nan"),
         "tracks_per_frame": float(np.mean(fs.n_tracks)),
         "inlier_ratio": float(np.nanmean(fs.inlier_ratio)) if np.isfinite(fs.inlier_ratio).any() else 0.0,
         "reprojection_rms_px": float(np.median(rms[np.isfinite(rms)])) if np.isfinite(rms).any() else np.nan,
