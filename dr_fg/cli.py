@@ -193,9 +193,9 @@ def _run(
     return output
 
 
-# A VO crab angle from this on is taken as a mounting error worth a line under the table, deg: with an
-# exact mounting it came out at 0.12 deg on the CLI test's 120 m drive at 160 x 120, and the joint graph
-# is already hurt by 0.08 deg (README, miscalibrated camera).
+# A mounting found this far (deg) from the dataset's is worth a line under the table: with an exact
+# mounting the VO's crab angle came out at 0.12 deg on the CLI test's 120 m drive at 160 x 120, and a
+# joint graph holding the mounting fixed is already hurt by 0.08 deg (README, miscalibrated camera).
 MOUNTING_NOTE_DEG = 0.2
 
 
@@ -228,13 +228,30 @@ def _print_table(metrics: dict) -> None:
             f"{n}: {100 * v['fraction']:.0f}%" for n, v in per_n.items() if v["epochs"] and int(n) > 0
         )
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
-    crab = metrics.get("diagnostics", {}).get("vo", {}).get("crab_deg")
+    for line in _mounting_notes(metrics.get("diagnostics", {})):
+        console.print(line)
+
+
+def _mounting_notes(diagnostics: dict) -> list[str]:
+    """A line for each estimator whose camera mounting came out ``MOUNTING_NOTE_DEG`` or more off the
+    dataset's ``T_body_camera`` (the VO's crab angle, the joint graph's estimated mounting)."""
+    notes = []
+    crab = diagnostics.get("vo", {}).get("crab_deg")
     if crab is not None and abs(crab) >= MOUNTING_NOTE_DEG:
-        console.print(
-            f"note: the VO travels {crab:+.2f} deg off the x axis that T_body_camera gives the body; it "
-            "turned its attitudes by that, the joint graph does not (the mounting it found: "
-            "diagnostics.vo.T_body_camera in metrics.json)"
+        notes.append(
+            f"note: the VO travels {crab:+.2f} deg off the x axis that T_body_camera gives the body and "
+            "turned its attitudes by that (the mounting it found: diagnostics.vo.T_body_camera in "
+            "metrics.json)"
         )
+    for name, d in diagnostics.items():
+        yaw = d.get("mounting_yaw_change_deg")
+        if yaw is not None and abs(yaw) >= MOUNTING_NOTE_DEG:
+            notes.append(
+                f"note: {name} estimated the camera mounting {yaw:+.2f} deg about body z from "
+                f"T_body_camera ({d['mounting_rotation_change_deg']:.2f} deg in all; "
+                f"diagnostics.{name}.T_body_camera in metrics.json)"
+            )
+    return notes
 
 
 @app.command()

@@ -218,3 +218,18 @@ def test_the_table_notes_a_camera_mounting_error(capsys, crab_deg, noted):
     assert ("note: the VO travels" in out) is noted
     if noted:
         assert f"{crab_deg:+.2f} deg" in out
+
+
+@pytest.mark.parametrize(("yaw_deg", "noted"), [(-0.99, True), (0.2, True), (0.02, False), (None, False)])
+def test_the_table_notes_a_mounting_the_joint_graph_estimated(capsys, yaw_deg, noted):
+    joint = {}
+    if yaw_deg is not None:
+        joint = {"mounting_rotation_change_deg": 1.03, "mounting_yaw_change_deg": yaw_deg}
+    diagnostics = {"joint": joint, "vo": {"crab_deg": 0.01}}
+    metrics = {"drive": {"name": "d"}, "methods": {}, "diagnostics": diagnostics}
+    _print_table(metrics)
+    out = " ".join(capsys.readouterr().out.split())  # the console wraps long lines
+    assert ("note: joint estimated the camera mounting" in out) is noted
+    assert "note: the VO" not in out
+    if noted:
+        assert f"{yaw_deg:+.2f} deg about body z from T_body_camera (1.03 deg in all" in out

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import gtsam
+import gtsam_unstable
 import numpy as np
+import pytest
 from gtsam.symbol_shorthand import L, X
 
 from dr_fg.graph.builder import NodeState
 from dr_fg.graph.config import CameraConfig
-from dr_fg.graph.landmarks import Landmarks
+from dr_fg.graph.landmarks import EXTRINSIC, Landmarks
 from dr_fg.io.containers import CameraCalibration
 from dr_fg.vo import geometry
 from dr_fg.vo.frontend import FrameTracks
@@ -26,6 +28,7 @@ CAL = CameraCalibration(
     ),
 )
 OUTLIER = 999  # a track that slides over the image: no 3-D point explains it
+PROJECTIONS = (gtsam.GenericProjectionFactorCal3_S2, gtsam_unstable.ProjectionFactorPPPCal3_S2)
 
 
 class Host:
@@ -43,6 +46,9 @@ class Host:
 
     def pose_of(self, k: int) -> np.ndarray:
         return self.poses[k]
+
+    def body_T_camera(self) -> np.ndarray:
+        return CAL.T_body_camera
 
     def point_of(self, key: int) -> np.ndarray:
         return self.points[key]
@@ -95,23 +101,75 @@ def run(config: CameraConfig, n_keyframes: int = 5, step_m: float = 2.0):
     return points, host, marks
 
 
-def test_landmarks_triangulated_at_the_true_points():
-    points, host, marks = run(CameraConfig())
+@pytest.mark.parametrize("estimate_extrinsic", [True, False])
+def test_landmarks_triangulated_at_the_true_points(estimate_extrinsic):
+    points, host, marks = run(CameraConfig(estimate_extrinsic=estimate_extrinsic))
     assert marks.stats.n_landmarks >= 30  # of 60 points, some leave the view or lack parallax
     for key, p in host.points.items():
         np.testing.assert_allclose(p, points[gtsam.Symbol(key).index()], atol=1e-6)
-    # Every landmark has one projection factor per keyframe that saw it and a range prior.
-    projections = [f for f in host.factors if isinstance(f, gtsam.GenericProjectionFactorCal3_S2)]
+    # Every landmark has one projection factor per keyframe that saw it and a range prior; with the
+    # mounting estimated they all share its state.
+    kind = PROJECTIONS[0 if not estimate_extrinsic else 1]
+    projections = [f for f in host.factors if isinstance(f, kind)]
     ranges = [f for f in host.factors if isinstance(f, gtsam.BearingRangeFactor3D)]
     assert len(ranges) == marks.stats.n_landmarks
     assert len(projections) == marks.stats.n_projection_factors
+    assert all((EXTRINSIC in f.keys()) is estimate_extrinsic for f in projections)
     values = gtsam.Values()
     for k, T in host.poses.items():
         values.insert(X(k), gtsam.Pose3(T))
     for key, p in host.points.items():
         values.insert(key, point3=p)
+    if estimate_extrinsic:
+        values.insert(EXTRINSIC, gtsam.Pose3(CAL.T_body_camera))
     errors = [np.linalg.norm(f.unwhitenedError(values)) for f in projections]
     assert max(errors) < 1e-6
+
+
+@pytest.mark.parametrize(("axis", "sigma_deg"), [(2, 2.0), (0, 0.5), (1, 0.5)])
+def test_mounting_prior_sigmas_are_about_body_axes(axis, sigma_deg):
+    """The prior's whitened error for the mounting turned by 0.3 deg about a body axis is 0.3 / sigma:
+    yaw (body z) against extrinsic_yaw_sigma_deg, tilt (body x, y) against extrinsic_tilt_sigma_deg."""
+    _, prior = Landmarks(CAL, CameraConfig()).extrinsic_prior()
+    turn = np.zeros(3)
+    turn[axis] = np.radians(0.3)
+    T = CAL.T_body_camera.copy()
+    T[:3, :3] = gtsam.Rot3.Expmap(turn).matrix() @ T[:3, :3]
+    values = gtsam.Values()
+    values.insert(EXTRINSIC, gtsam.Pose3(T))
+    assert np.linalg.norm(prior.whitenedError(values)) == pytest.approx(0.3 / sigma_deg, rel=1e-6)
+
+
+def test_estimated_mounting_reduces_to_the_fixed_one():
+    """At the calibrated mounting, the observation with the mounting as a state has the error and the
+    pose and point Jacobians of gtsam's projection factor with the mounting fixed (body_P_sensor)."""
+    rng = np.random.default_rng(7)
+    marks = Landmarks(CAL, CameraConfig(estimate_extrinsic=True))
+    fixed = Landmarks(CAL, CameraConfig(estimate_extrinsic=False))
+    value, prior = marks.extrinsic_prior()
+    np.testing.assert_allclose(value.matrix(), CAL.T_body_camera)
+    assert prior.keys() == [EXTRINSIC]
+    T = pose(3.0, 0.3)
+    P = T[:3, :3] @ (CAL.T_body_camera[:3, :3] @ [0.5, -0.3, 12.0] + CAL.T_body_camera[:3, 3]) + T[:3, 3]
+    for _ in range(5):
+        host_a, host_b = Host({}), Host({})
+        px = rng.uniform([50.0, 50.0], [590.0, 430.0])
+        for m, h in ((marks, host_a), (fixed, host_b)):
+            m._live[1] = 0.0
+            m._observe(h, 0, 1, px, 0.0)
+        a, b = host_a.factors[0], host_b.factors[0]
+        assert isinstance(a, gtsam_unstable.ProjectionFactorPPPCal3_S2)
+        assert isinstance(b, gtsam.GenericProjectionFactorCal3_S2)
+        values = gtsam.Values()
+        values.insert(X(0), gtsam.Pose3(T).retract(rng.normal(0.0, 0.02, 6)))
+        values.insert(L(1), P + rng.normal(0.0, 0.3, 3))
+        values.insert(EXTRINSIC, value)
+        np.testing.assert_allclose(a.unwhitenedError(values), b.unwhitenedError(values), atol=1e-9)
+        ja, jb = a.linearize(values).jacobian()[0], b.linearize(values).jacobian()[0]
+        # columns: a = [X | E | L] (keys in that order), b = [X | L]
+        np.testing.assert_allclose(ja[:, :6], jb[:, :6], atol=1e-9)
+        np.testing.assert_allclose(ja[:, 12:], jb[:, 6:], atol=1e-9)
+        assert np.linalg.norm(ja[:, 6:12]) > 0.0  # the mounting is observed
 
 
 def test_sliding_track_is_culled_and_never_a_landmark():
@@ -142,7 +200,7 @@ def test_marginalisation_drops_old_observations_of_live_landmarks():
     old = [(tag, slot) for tag, slot in host.tags if tag[1] < 2.0]
     assert sorted(remove) == sorted(slot for _, slot in old)
     assert sorted(marks.dropped_records) == sorted(tag[2] for tag, _ in old)
-    assert all(isinstance(host.factors[tag[2]], gtsam.GenericProjectionFactorCal3_S2) for tag, _ in old)
+    assert all(isinstance(host.factors[tag[2]], PROJECTIONS) for tag, _ in old)
     assert not host.values.size()  # every landmark is still observed by keyframes 2 to 4
     # At the end of the drive every landmark leaves, its estimate recorded.
     assert marks.before_update(np.inf, host) == []

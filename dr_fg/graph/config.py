@@ -177,6 +177,29 @@ class CameraConfig(_Frozen):
     max_landmarks_per_keyframe: int = Field(
         120, ge=1, description="New landmarks per keyframe at most (the best observed tracks first)."
     )
+    estimate_extrinsic: bool = Field(
+        True,
+        description="Estimate the body-to-camera mounting (one Pose3 state shared by every observation, "
+        "with a prior at the dataset's T_body_camera) instead of holding it fixed. The wheel factors hold "
+        "the travel along body x, so with the mounting held fixed a camera mounted 1 deg off in yaw "
+        "pulls the trajectory sideways (demo drive's images: joint 0.716 m per 100 m against 0.059).",
+    )
+    extrinsic_yaw_sigma_deg: float = Field(
+        2.0, gt=0.0, description="Prior sigma of the mounting's rotation about body z (its yaw), deg."
+    )
+    extrinsic_tilt_sigma_deg: float = Field(
+        0.5,
+        gt=0.0,
+        description="Prior sigma of the mounting's rotation about body x and y, deg. Nothing else in the "
+        "graph holds the body's roll, and its pitch only weakly, so the camera's tilt against the body "
+        "is barely observable: with 2 deg it wandered by 0.2-0.3 deg on exactly mounted cameras.",
+    )
+    extrinsic_translation_sigma_m: float = Field(
+        0.02,
+        gt=0.0,
+        description="Prior sigma of the mounting's lever arm, m per axis (barely observable from a "
+        "forward camera: the prior holds it near the dataset's value).",
+    )
 
 
 class SmootherConfig(_Frozen):

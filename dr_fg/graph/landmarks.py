@@ -7,11 +7,18 @@ estimates (two-view DLT, :mod:`dr_fg.vo.geometry`). It becomes a landmark ``L(tr
 between ``min_depth_m`` and ``max_depth_m`` in front of every observing camera and reprojects within
 ``max_reprojection_px`` in each; otherwise it is culled. A landmark's later observations are added while
 it reprojects within ``gate_reprojection_px`` at the keyframe's predicted pose. Observations are
-``GenericProjectionFactorCal3_S2`` factors (C++, so they cost no Python call in the optimiser) with
-``body_P_sensor = T_body_camera`` and Huber pixel noise, plus a weak range prior from the keyframe
-that created the landmark. A landmark's timestamp is its newest observation, so the fixed lag
-marginalises it once no keyframe in the window sees it; while it lives on, its observations from
-keyframes that leave the window are dropped (:meth:`Landmarks.before_update`).
+projection factors (C++, so they cost no Python call in the optimiser) with Huber pixel noise, plus a
+weak range prior from the keyframe that created the landmark. With ``estimate_extrinsic`` (the default)
+the body-to-camera mounting is a state, ``E(0)`` (Pose3, ``T_body_camera``), shared by every observation
+(``ProjectionFactorPPPCal3_S2``), with a prior at the dataset's calibration; otherwise the calibration is
+held fixed (``GenericProjectionFactorCal3_S2`` with ``body_P_sensor = T_body_camera``). Why: the wheel
+factors hold the car's travel along body x, so a camera whose mounting is off in yaw by even 1 deg sees
+every keyframe's travel turned by that angle, and the two pull the trajectory apart. The mounting is
+never marginalised (the smoother restamps it at every update).
+
+A landmark's timestamp is its newest observation, so the fixed lag marginalises it once no keyframe in
+the window sees it; while it lives on, its observations from keyframes that leave the window are
+dropped (:meth:`Landmarks.before_update`).
 """
 
 from __future__ import annotations
@@ -20,8 +27,9 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import gtsam
+import gtsam_unstable
 import numpy as np
-from gtsam.symbol_shorthand import L, X
+from gtsam.symbol_shorthand import E, L, X
 
 from dr_fg.graph.builder import NodeState
 from dr_fg.graph.config import CameraConfig
@@ -53,6 +61,12 @@ class _Track:
     px: list[np.ndarray] = field(default_factory=list)
 
 
+EXTRINSIC = E(0)
+"""Key of the estimated body-to-camera mounting (Pose3 ``T_body_camera``)."""
+
+_PROJECTION_TYPES = (gtsam.GenericProjectionFactorCal3_S2, gtsam_unstable.ProjectionFactorPPPCal3_S2)
+
+
 def _pose(state: NodeState) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = state.R_enu_body, state.p_enu_m
@@ -64,7 +78,8 @@ class Landmarks:
 
     Parameters
     ----------
-    calibration : camera intrinsics (the observations are undistorted pixels of ``K``) and extrinsic.
+    calibration : camera intrinsics (the observations are undistorted pixels of ``K``) and extrinsic
+        (held fixed, or the prior of the estimated one: ``config.estimate_extrinsic``).
     config : landmark settings.
     """
 
@@ -72,8 +87,9 @@ class Landmarks:
         self.config = config
         self.K = calibration.K
         self._cal = gtsam.Cal3_S2(calibration.fx, calibration.fy, 0.0, calibration.cx, calibration.cy)
-        self.T_body_camera = np.asarray(calibration.T_body_camera, dtype=float)
-        self._body_P_camera = gtsam.Pose3(self.T_body_camera)
+        self.T_body_camera = np.asarray(calibration.T_body_camera, dtype=float)  # the estimate, if estimated
+        self._body_P_camera = gtsam.Pose3(self.T_body_camera)  # the calibration
+        self.estimate_extrinsic = config.estimate_extrinsic
         self._noise = gtsam.noiseModel.Robust.Create(
             gtsam.noiseModel.mEstimator.Huber.Create(config.huber_k),
             gtsam.noiseModel.Isotropic.Sigma(2, config.pixel_sigma_px),
@@ -87,6 +103,19 @@ class Landmarks:
         self._culled: set[int] = set()  # culled, or marginalised: never a landmark again
         self._cutoff = -np.inf
         self.stats = LandmarkCounts()
+
+    def extrinsic_prior(self) -> tuple[gtsam.Pose3, gtsam.PriorFactorPose3]:
+        """The estimated mounting's initial value and prior: the dataset's ``T_body_camera``, with the
+        configured sigmas about body z (yaw) and body x, y (tilt) and of the lever arm."""
+        cfg = self.config
+        # Pose3's tangent is in the camera frame (rotation first): turn the body-frame covariance into it.
+        R = self._body_P_camera.rotation().matrix()
+        tilt, yaw = np.radians(cfg.extrinsic_tilt_sigma_deg), np.radians(cfg.extrinsic_yaw_sigma_deg)
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = R.T @ np.diag([tilt**2, tilt**2, yaw**2]) @ R
+        cov[3:, 3:] = np.eye(3) * cfg.extrinsic_translation_sigma_m**2
+        noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+        return self._body_P_camera, gtsam.PriorFactorPose3(EXTRINSIC, self._body_P_camera, noise)
 
     def counts(self) -> dict:
         s = self.stats
@@ -107,6 +136,8 @@ class Landmarks:
     ) -> None:
         """Add keyframe node ``k`` (predicted ``state``) observing the inlier tracks of ``ft``."""
         cfg = self.config
+        if self.estimate_extrinsic:  # gate and triangulate through the mounting as now estimated
+            self.T_body_camera = host.body_T_camera()
         ids = ft.ids[ft.inlier]
         px = ft.px_undistorted[ft.inlier]
         T_cw = geometry.invert(_pose(state) @ self.T_body_camera)
@@ -206,9 +237,15 @@ class Landmarks:
         host.add_factor(factor)
 
     def _observe(self, host: OnlineSmoother, node: int, tid: int, px: np.ndarray, t_s: float) -> None:
-        factor = gtsam.GenericProjectionFactorCal3_S2(
-            np.asarray(px, dtype=float), self._noise, X(node), L(tid), self._cal, self._body_P_camera
-        )
+        uv = np.asarray(px, dtype=float)
+        if self.estimate_extrinsic:
+            factor = gtsam_unstable.ProjectionFactorPPPCal3_S2(
+                uv, self._noise, X(node), EXTRINSIC, L(tid), self._cal
+            )
+        else:
+            factor = gtsam.GenericProjectionFactorCal3_S2(
+                uv, self._noise, X(node), L(tid), self._cal, self._body_P_camera
+            )
         newest = max(self._live[tid], t_s)
         self._live[tid] = newest
         host.add_factor(factor, {L(tid): newest}, tag=(tid, t_s))
@@ -221,8 +258,8 @@ class Landmarks:
             if not factors.exists(slot):
                 continue
             f = factors.at(slot)
-            if isinstance(f, gtsam.GenericProjectionFactorCal3_S2):
-                kx, kl = f.keys()
+            if isinstance(f, _PROJECTION_TYPES):
+                kx, kl = f.keys()[0], f.keys()[-1]
                 tid = gtsam.Symbol(kl).index()
                 if tid in self._live:
                     t = node_t_s[gtsam.Symbol(kx).index()]

@@ -18,6 +18,7 @@ import numpy as np
 from dr_fg.graph.batch import levenberg_marquardt
 from dr_fg.graph.config import JointConfig
 from dr_fg.graph.inputs import JointInputs
+from dr_fg.graph.landmarks import EXTRINSIC
 from dr_fg.graph.online import OnlineResult, OnlineSmoother
 from dr_fg.graph.result import NodeSeries, rejected_measurements
 from dr_fg.staged.methods import MethodResult
@@ -51,7 +52,29 @@ def _online(ctx: RunContext, use_camera: bool) -> tuple[OnlineResult, float]:
     return ctx._cache[key]
 
 
-def _diagnostics(res: OnlineResult, wall_s: float) -> dict:
+def mounting_diagnostics(T_prior: np.ndarray, T_est: np.ndarray) -> dict:
+    """The estimated body-to-camera mounting against the dataset's (both (4, 4) ``T_body_camera``):
+    the estimate (row-major), the angle of the rotation between them, deg, its part about body z,
+    ``R_est = Rz(yaw) R_prior`` (deg; the VO's crab angle is that with the opposite sign), and the lever
+    arm's change, m."""
+    D = T_est[:3, :3] @ T_prior[:3, :3].T
+    angle = np.degrees(np.arccos(np.clip((np.trace(D) - 1.0) / 2.0, -1.0, 1.0)))
+    return {
+        "T_body_camera": T_est.tolist(),
+        "mounting_rotation_change_deg": float(angle),
+        "mounting_yaw_change_deg": float(np.degrees(np.arctan2(D[1, 0], D[0, 0]))),
+        "mounting_lever_change_m": float(np.linalg.norm(T_est[:3, 3] - T_prior[:3, 3])),
+    }
+
+
+def _mounting(ctx: RunContext, T_est: np.ndarray | None) -> dict:
+    """:func:`mounting_diagnostics` against the drive's calibration; empty where it was held fixed."""
+    if T_est is None:
+        return {}
+    return mounting_diagnostics(np.asarray(ctx.drive.camera.calibration.T_body_camera, dtype=float), T_est)
+
+
+def _diagnostics(ctx: RunContext, res: OnlineResult, wall_s: float) -> dict:
     u = res.update_s * 1e3
     hi = res.heading_init
     return {
@@ -64,6 +87,7 @@ def _diagnostics(res: OnlineResult, wall_s: float) -> dict:
         "heading_init_deg": float(np.degrees(hi.heading0_rad)),
         "heading_init_measurements": hi.n_measurements,
         "heading_init_cost_ratio": hi.cost_ratio,
+        **_mounting(ctx, res.T_body_camera),
     }
 
 
@@ -94,7 +118,7 @@ def _online_method(ctx: RunContext, name: str, use_camera: bool) -> MethodResult
         "filtered_yaw_rad": np.arctan2(res.filtered_R_enu_body[:, 1, 0], res.filtered_R_enu_body[:, 0, 0]),
     }
     trajectory = Trajectory(res.filtered_t_s, res.filtered_p_enu_m, res.filtered_R_enu_body)
-    return _finish(ctx, name, res, series, _diagnostics(res, wall_s), filtered, trajectory)
+    return _finish(ctx, name, res, series, _diagnostics(ctx, res, wall_s), filtered, trajectory)
 
 
 def method_joint(ctx: RunContext) -> MethodResult:
@@ -131,4 +155,6 @@ def method_joint_batch(ctx: RunContext) -> MethodResult:
         "n_observations_left_out": int(res.dropped.size),
         "n_values": int(res.values.size()),
     }
+    if lm.values.exists(EXTRINSIC):
+        diagnostics.update(_mounting(ctx, lm.values.atPose3(EXTRINSIC).matrix()))
     return _finish(ctx, "joint-batch", res, series, diagnostics)

@@ -35,7 +35,7 @@ from dr_fg.graph.config import JointConfig, SmootherConfig
 from dr_fg.graph.doppler import DopplerRows, doppler_rows
 from dr_fg.graph.heading_init import HeadingInit, initial_heading
 from dr_fg.graph.inputs import CanIntegrals, JointInputs
-from dr_fg.graph.landmarks import Landmarks
+from dr_fg.graph.landmarks import EXTRINSIC, Landmarks
 from dr_fg.vo.ahead import TracksAhead
 from dr_fg.vo.config import FrontEndConfig
 from dr_fg.vo.frontend import STATUS_FAILED
@@ -69,6 +69,8 @@ class OnlineResult:
         keyframe left the window (see :meth:`dr_fg.graph.landmarks.Landmarks.before_update`).
     doppler : the stacked Doppler factors with their epochs and satellite columns.
     heading_init : the initial heading guess.
+    T_body_camera : (4, 4) the estimated body-to-camera mounting at the end of the drive, or None where
+        it is held fixed (or there is no camera).
     rejection_weight : robust weight below which a Doppler measurement counts as rejected.
     counts : JSON-ready counts (epochs used / outside the CAN span / without satellites, landmarks ...).
     """
@@ -90,6 +92,7 @@ class OnlineResult:
     heading_init: HeadingInit
     rejection_weight: float
     counts: dict
+    T_body_camera: np.ndarray | None = None
 
     def batch_graph(self) -> gtsam.NonlinearFactorGraph:
         """The factors the smoother itself used: ``graph`` without the ``dropped`` observations.
@@ -202,6 +205,10 @@ class OnlineSmoother:
         )
         self._hold_until_s = init.t_end_s
         self._stamps.clear()
+        if self._estimates_extrinsic():
+            value, prior = self.landmarks.extrinsic_prior()
+            self._new_values.insert(EXTRINSIC, value)
+            self._add(prior)
         c, s = np.cos(init.heading0_rad), np.sin(init.heading0_rad)
         first = NodeState(
             R_enu_body=np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]),
@@ -297,6 +304,7 @@ class OnlineSmoother:
             heading_init=init,
             rejection_weight=self.builder.rejection_weight,
             counts=counts,
+            T_body_camera=self.body_T_camera() if self._estimates_extrinsic() else None,
         )
 
     # -------------------------------------------------------------- helpers
@@ -335,6 +343,15 @@ class OnlineSmoother:
         if self._new_values.exists(kx):
             return self._new_values.atPose3(kx).matrix()
         return self.smoother.calculateEstimatePose3(kx).matrix()
+
+    def body_T_camera(self) -> np.ndarray:
+        """Current estimate (4, 4) of the body-to-camera mounting (only while it is estimated)."""
+        if self._new_values.exists(EXTRINSIC):
+            return self._new_values.atPose3(EXTRINSIC).matrix()
+        return self.smoother.calculateEstimatePose3(EXTRINSIC).matrix()
+
+    def _estimates_extrinsic(self) -> bool:
+        return self.landmarks is not None and self.landmarks.estimate_extrinsic
 
     def point_of(self, key: int) -> np.ndarray:
         """Current estimate (3,) of landmark ``key`` (pending or in the smoother), ENU m."""
@@ -396,6 +413,8 @@ class OnlineSmoother:
                     self._record(k)
             if self.landmarks is not None:
                 remove = self.landmarks.before_update(cutoff, self)
+        if self._estimates_extrinsic():  # the mounting is never marginalised: it stays the newest state
+            self._new_stamps[EXTRINSIC] = self.stamp(self.nodes.t_s[-1])
         try:
             self.smoother.update(self._new_factors, self._new_values, self._new_stamps, remove)
         except RuntimeError as err:
@@ -463,6 +482,8 @@ class OnlineSmoother:
         self._queue.clear()
         if self.landmarks is not None:
             self.landmarks.before_update(np.inf, self)
+        if self._estimates_extrinsic():
+            self.values.insert(EXTRINSIC, gtsam.Pose3(self.body_T_camera()))
 
 
 def _fixed_lag(cfg: SmootherConfig, factorization: str) -> gtsam.IncrementalFixedLagSmoother:
@@ -490,6 +511,7 @@ def _thresholds(cfg: SmootherConfig) -> gtsam.ISAM2ThresholdMap:
         ("a", [1e3]),
         ("g", [1e3]),
         ("l", [cfg.relinearize_landmark_m] * 3),
+        ("e", [rot, rot, rot, pos, pos, pos]),
     ):
         out.insert((symbol, np.array(limit, dtype=float)))
     return out
