@@ -126,18 +126,23 @@ def test_landmarks_triangulated_at_the_true_points(estimate_extrinsic):
     assert max(errors) < 1e-6
 
 
-@pytest.mark.parametrize(("axis", "sigma_deg"), [(2, 2.0), (0, 0.5), (1, 0.5)])
-def test_mounting_prior_sigmas_are_about_body_axes(axis, sigma_deg):
-    """The prior's whitened error for the mounting turned by 0.3 deg about a body axis is 0.3 / sigma:
-    yaw (body z) against extrinsic_yaw_sigma_deg, tilt (body x, y) against extrinsic_tilt_sigma_deg."""
-    _, prior = Landmarks(CAL, CameraConfig()).extrinsic_prior()
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_mounting_prior_sigma_about_each_body_axis(axis):
+    """The prior's whitened error for the mounting turned by 0.3 deg about a body axis (x, y or z) is
+    0.3 / extrinsic_rotation_sigma_deg, and 1 for the lever arm moved by its sigma."""
+    config = CameraConfig(extrinsic_rotation_sigma_deg=1.5, extrinsic_translation_sigma_m=0.04)
+    _, prior = Landmarks(CAL, config).extrinsic_prior()
     turn = np.zeros(3)
     turn[axis] = np.radians(0.3)
     T = CAL.T_body_camera.copy()
     T[:3, :3] = gtsam.Rot3.Expmap(turn).matrix() @ T[:3, :3]
     values = gtsam.Values()
     values.insert(EXTRINSIC, gtsam.Pose3(T))
-    assert np.linalg.norm(prior.whitenedError(values)) == pytest.approx(0.3 / sigma_deg, rel=1e-6)
+    assert np.linalg.norm(prior.whitenedError(values)) == pytest.approx(0.3 / 1.5, rel=1e-6)
+    T = CAL.T_body_camera.copy()
+    T[axis, 3] += 0.04
+    values.update(EXTRINSIC, gtsam.Pose3(T))
+    assert np.linalg.norm(prior.whitenedError(values)) == pytest.approx(1.0, rel=1e-6)
 
 
 def test_estimated_mounting_reduces_to_the_fixed_one():

@@ -59,9 +59,10 @@ def test_a_mounting_1_deg_off_is_estimated(canyon_camera):
     fixed_res, fixed = run(inputs, estimate=False)
     res, est = run(inputs, estimate=True)
     assert fixed_res.T_body_camera is None
-    # the mounting comes back to the true one, from a prior 1 deg away (its yaw within 0.03 deg when
-    # measured; its tilt, barely observable, within 0.1)
-    assert turn_deg(res.T_body_camera, true) < 0.2
+    # the mounting comes back to the true one, from a prior 1 deg away
+    assert turn_deg(res.T_body_camera, true) < 0.4  # its roll only the prior holds
+    D = res.T_body_camera[:3, :3] @ true[:3, :3].T
+    assert abs(np.degrees(np.arctan2(D[1, 0], D[0, 0]))) < 0.1  # its yaw
     assert np.linalg.norm(res.T_body_camera[:3, 3] - true[:3, 3]) < 0.02
     err, err_fixed = horizontal_error_m(est, ref), horizontal_error_m(fixed, ref)
     assert err.max() < 0.15
@@ -71,6 +72,6 @@ def test_a_mounting_1_deg_off_is_estimated(canyon_camera):
     # the batch over the same factors starts from the smoother's mounting and keeps it
     lm = levenberg_marquardt(res.batch_graph(), res.values)
     T_batch = lm.values.atPose3(EXTRINSIC).matrix()
-    assert turn_deg(T_batch, true) < 0.2
+    assert turn_deg(T_batch, true) < 0.4
     batch = NodeSeries.from_values(res.node_t_s, res.node_segment, lm.values).trajectory
     assert horizontal_error_m(batch, ref).max() < 0.15

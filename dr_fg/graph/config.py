@@ -184,15 +184,13 @@ class CameraConfig(_Frozen):
         "the travel along body x, so with the mounting held fixed a camera mounted 1 deg off in yaw "
         "pulls the trajectory sideways (demo drive's images: joint 0.716 m per 100 m against 0.059).",
     )
-    extrinsic_yaw_sigma_deg: float = Field(
-        2.0, gt=0.0, description="Prior sigma of the mounting's rotation about body z (its yaw), deg."
-    )
-    extrinsic_tilt_sigma_deg: float = Field(
-        0.5,
+    extrinsic_rotation_sigma_deg: float = Field(
+        2.0,
         gt=0.0,
-        description="Prior sigma of the mounting's rotation about body x and y, deg. Nothing else in the "
-        "graph holds the body's roll, and its pitch only weakly, so the camera's tilt against the body "
-        "is barely observable: with 2 deg it wandered by 0.2-0.3 deg on exactly mounted cameras.",
+        description="Prior sigma of the mounting's rotation about each axis, deg. Its yaw is observed "
+        "against the wheel factors' travel along body x and its pitch against the Doppler's vertical "
+        "velocity (a 1 deg pitch error was found); its roll only the prior holds (it wandered by up to "
+        "0.3 deg on exactly mounted cameras, with no effect on the horizontal error).",
     )
     extrinsic_translation_sigma_m: float = Field(
         0.02,

@@ -105,16 +105,13 @@ class Landmarks:
         self.stats = LandmarkCounts()
 
     def extrinsic_prior(self) -> tuple[gtsam.Pose3, gtsam.PriorFactorPose3]:
-        """The estimated mounting's initial value and prior: the dataset's ``T_body_camera``, with the
-        configured sigmas about body z (yaw) and body x, y (tilt) and of the lever arm."""
+        """The estimated mounting's initial value and prior: the dataset's ``T_body_camera`` with the
+        configured rotation and lever-arm sigmas (isotropic, so the frame of Pose3's tangent does not
+        matter)."""
         cfg = self.config
-        # Pose3's tangent is in the camera frame (rotation first): turn the body-frame covariance into it.
-        R = self._body_P_camera.rotation().matrix()
-        tilt, yaw = np.radians(cfg.extrinsic_tilt_sigma_deg), np.radians(cfg.extrinsic_yaw_sigma_deg)
-        cov = np.zeros((6, 6))
-        cov[:3, :3] = R.T @ np.diag([tilt**2, tilt**2, yaw**2]) @ R
-        cov[3:, 3:] = np.eye(3) * cfg.extrinsic_translation_sigma_m**2
-        noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+        sigmas = np.r_[np.full(3, np.radians(cfg.extrinsic_rotation_sigma_deg)),
+                       np.full(3, cfg.extrinsic_translation_sigma_m)]
+        noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
         return self._body_P_camera, gtsam.PriorFactorPose3(EXTRINSIC, self._body_P_camera, noise)
 
     def counts(self) -> dict:
