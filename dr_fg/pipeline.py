@@ -170,7 +170,9 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     }
     try:
         scale_fit = fit_wheel_scale(can.t_s, can.wheel_speed_mps, v.t_gps_s, speed, config=config.wheel_scale)
-        scale = scale_fit.scale_at(can.t_s, _start_value(config, scale_fit.scale_online, 1.0))
+        min_n = config.wheel_scale.innovation_min_samples
+        start = _start_value(config, scale_fit.scale_online, scale_fit.n_used_online, min_n, 1.0)
+        scale = scale_fit.scale_at(can.t_s, start)
         diagnostics["wheel_scale"] = float(scale_fit.scale)
         diagnostics["wheel_scale_samples"] = scale_fit.n_used
         diagnostics["wheel_scale_rejected"] = scale_fit.n_rejected
@@ -187,7 +189,9 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
             wheel_speed_mps=can.wheel_speed_mps,
             config=config.gyro_bias,
         )
-        bias = bias_fit.bias_at(can.t_s, _start_value(config, bias_fit.bias_online, 0.0))
+        min_n = config.gyro_bias.innovation_min_samples
+        start = _start_value(config, bias_fit.bias_online, bias_fit.n_used_online, min_n, 0.0)
+        bias = bias_fit.bias_at(can.t_s, start)
         diagnostics["gyro_bias_radps"] = float(bias_fit.bias_radps)
         diagnostics["gyro_bias_sigma_radps"] = float(bias_fit.sigma_radps)
         diagnostics["gyro_bias_samples"] = bias_fit.n_used
@@ -199,12 +203,21 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     return Calibration(scale, bias, diagnostics)
 
 
-def _start_value(config: RunConfig, online: np.ndarray, prior: float) -> float:
-    """The calibration value before the first online estimate (``RunConfig.calibration_start``)."""
+def _start_value(
+    config: RunConfig, online: np.ndarray, n_used: np.ndarray, min_samples: int, prior: float
+) -> float:
+    """The calibration value before the first online estimate (``RunConfig.calibration_start``).
+
+    With 'first-estimate' it is the first online estimate over at least ``min_samples`` accepted
+    references (the fit's innovation test starts there), or the last one when none has that many: the
+    estimate from the very first reference alone is whatever error that one sample had (simulated seed
+    5: one Doppler speed 9 % off held the scale 9 % off for the first 21 s, 9.5 m in the first 100 m).
+    """
     known = np.flatnonzero(np.isfinite(online))
     if config.calibration_start == "prior" or known.size == 0:
         return prior
-    return float(online[known[0]])
+    enough = known[n_used[known] >= min_samples]
+    return float(online[enough[0] if enough.size else known[-1]])
 
 
 def run_tc_heading(ctx: RunContext) -> TcHeadingResult:

@@ -71,21 +71,51 @@ def test_unknown_method_and_missing_camera_are_config_errors(open_sky, tmp_path)
 
 
 def test_calibration_before_its_first_estimate(open_sky):
-    """'first-estimate' holds the first online wheel scale and gyro bias back to the drive's start;
-    'prior' keeps scale 1 and bias 0 there. After the first estimate both agree."""
+    """'first-estimate' holds the first online wheel scale and gyro bias over at least the fit's
+    innovation_min_samples references back to the drive's start; 'prior' keeps scale 1 and bias 0 there.
+    After the first estimate both agree."""
     from dr_fg.pipeline import calibrate
     from dr_fg.products import gnss_products
 
     drive = load_drive(open_sky)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
-    held = calibrate(drive, gnss, RunConfig())
+    config = RunConfig()
+    held = calibrate(drive, gnss, config)
     causal = calibrate(drive, gnss, RunConfig(calibration_start="prior"))
     changed = np.flatnonzero(causal.wheel_scale != 1.0)
     assert changed.size and changed[0] > 0
     first = changed[0]
     assert np.all(causal.wheel_scale[:first] == 1.0)
-    np.testing.assert_array_equal(held.wheel_scale[:first], causal.wheel_scale[first])
+    # the value held back is the online estimate at its 10th accepted reference, not at its first
+    n = config.wheel_scale.innovation_min_samples
+    later = causal.wheel_scale[first:]
+    steps = np.flatnonzero(np.diff(later) != 0.0)
+    assert steps.size >= n - 1
+    np.testing.assert_array_equal(held.wheel_scale[:first], later[steps[n - 2] + 1])
     np.testing.assert_array_equal(held.wheel_scale[first:], causal.wheel_scale[first:])
     b = np.flatnonzero(causal.gyro_bias_radps != 0.0)[0]
-    np.testing.assert_array_equal(held.gyro_bias_radps[:b], causal.gyro_bias_radps[b])
+    assert np.all(held.gyro_bias_radps[:b] == held.gyro_bias_radps[0]) and held.gyro_bias_radps[0] != 0.0
     np.testing.assert_array_equal(held.gyro_bias_radps[b:], causal.gyro_bias_radps[b:])
+
+
+def test_a_bad_first_reference_does_not_set_the_start_calibration():
+    """The wheel scale held before the first references comes from the first ten accepted, so a short
+    stretch of references 10 % off (a reflection) is diluted, not copied (bug: on simulated seed 5 one
+    Doppler speed 9 % off held the scale 9 % off for the first 21 s)."""
+    from dr_fg.pipeline import _start_value
+    from dr_fg.staged.calibration import fit_wheel_scale
+
+    t = np.arange(0.0, 60.0, 0.0125)
+    wheel = np.full(t.size, 8.0)
+    ref_t = np.round(np.arange(0.0, 60.0, 0.05), 2)
+    ref = np.full(ref_t.size, np.nan)
+    ref[(ref_t >= 20.0) & (ref_t <= 20.2)] = 8.0 * 0.87  # 0.2 s off
+    ref[ref_t >= 21.5] = 8.0 * 0.97  # the true scale 0.97
+    fit = fit_wheel_scale(t, wheel, ref_t, ref)
+    used = np.flatnonzero(fit.screening.accepted)
+    assert ref[used[0]] == pytest.approx(8.0 * 0.87)  # the first accepted reference is a bad one
+    start = _start_value(RunConfig(), fit.scale_online, fit.n_used_online, 10, 1.0)
+    assert start == pytest.approx(np.mean(ref[used[:10]] / 8.0), abs=1e-12)  # least squares over ten
+    assert abs(start - 0.97) < 0.5 * abs(fit.scale_online[used[0]] - 0.97)
+    prior = _start_value(RunConfig(calibration_start="prior"), fit.scale_online, fit.n_used_online, 10, 1.0)
+    assert prior == 1.0
