@@ -5,7 +5,8 @@ receiver clock drift ``c dtr_dot`` (m/s). The slowly varying states are held per
 ``segment_s`` (the nodes inside share them, with a random walk from one segment to the next):
 ``S(m)`` wheel scale, ``B(m)`` gyro yaw-rate bias (rad/s), ``A(m)`` drift slope (m/s^2), ``G(m)`` gyro
 scale-factor correction (the turn is ``(1 + G) dpsi - B dt``). Landmarks are
-``L(track id)`` (Point3, ENU, m). Nodes sit at GNSS epochs and camera keyframes, at their own times.
+``L(track id)`` (Point3, ENU, m), and the camera mounting ``E(0)`` (Pose3 ``T_body_camera``), both
+added by :mod:`dr_fg.graph.landmarks`. Nodes sit at GNSS epochs and camera keyframes, at their own times.
 
 Factors between consecutive nodes i -> j (interval dt, wheel distance d, gyro yaw change dpsi), with the
 segment states of node i: the wheel-speed factor along the arc's chord (:mod:`dr_fg.graph.chord`),

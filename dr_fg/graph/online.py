@@ -2,7 +2,8 @@
 
 Events (GNSS epochs and camera frames) are consumed in time order. Every camera frame goes through the
 visual front end; a keyframe becomes a node (or shares the node of a GNSS epoch within
-``merge_tolerance_s``), and its tracks feed the landmarks (:mod:`dr_fg.graph.landmarks`). Every GNSS
+``merge_tolerance_s``), and its tracks feed the landmarks (:mod:`dr_fg.graph.landmarks`; with them
+the camera mounting, a state that is restamped at every update so the lag never takes it). Every GNSS
 epoch becomes a node with its stacked Doppler factor, and then the smoother is updated once
 (``gtsam.IncrementalFixedLagSmoother``): the newest pose after that update is the epoch's *filtered*
 pose. States older than the lag are marginalised; a node's estimate just before it leaves the window is
