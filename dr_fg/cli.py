@@ -233,16 +233,9 @@ def _print_table(metrics: dict) -> None:
 
 
 def _mounting_notes(diagnostics: dict) -> list[str]:
-    """A line for each estimator whose camera mounting came out ``MOUNTING_NOTE_DEG`` or more off the
-    dataset's ``T_body_camera`` (the VO's crab angle, the joint graph's estimated mounting)."""
+    """A line for each estimator (the VO, from its crab angle; the joint graph) whose camera mounting
+    came out ``MOUNTING_NOTE_DEG`` or more in yaw off the dataset's ``T_body_camera``."""
     notes = []
-    crab = diagnostics.get("vo", {}).get("crab_deg")
-    if crab is not None and abs(crab) >= MOUNTING_NOTE_DEG:
-        notes.append(
-            f"note: the VO travels {crab:+.2f} deg off the x axis that T_body_camera gives the body and "
-            "turned its attitudes by that (the mounting it found: diagnostics.vo.T_body_camera in "
-            "metrics.json)"
-        )
     for name, d in diagnostics.items():
         yaw = d.get("mounting_yaw_change_deg")
         if yaw is not None and abs(yaw) >= MOUNTING_NOTE_DEG:

@@ -79,6 +79,26 @@ def yaw_pitch_roll(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return yaw, pitch, roll
 
 
+def rotation_angle_rad(R: np.ndarray) -> np.ndarray:
+    """Angle of (..., 3, 3) rotations about their axes, rad in [0, pi]."""
+    R = np.asarray(R, dtype=float)
+    return np.arccos(np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
+
+
+def mounting_change(T_prior: np.ndarray, T_est: np.ndarray) -> dict:
+    """A body-to-camera mounting found by an estimator against the dataset's (both (4, 4)
+    ``T_body_camera``), JSON-ready: the estimate (row-major), the angle of the rotation between them
+    (deg), its yaw about body z with ``R_est = Rz(yaw) ... R_prior`` (deg; a VO's crab angle is that with
+    the opposite sign) and the lever arm's change (m)."""
+    D = T_est[:3, :3] @ T_prior[:3, :3].T
+    return {
+        "T_body_camera": T_est.tolist(),
+        "mounting_rotation_change_deg": float(np.degrees(rotation_angle_rad(D))),
+        "mounting_yaw_change_deg": float(np.degrees(yaw_pitch_roll(D)[0])),
+        "mounting_lever_change_m": float(np.linalg.norm(T_est[:3, 3] - T_prior[:3, 3])),
+    }
+
+
 def wrap_angle(a):
     """Wrap angles (radians) into [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from dr_fg import __version__
 from dr_fg.errors import ConfigError, DataError, DrFgError
 from dr_fg.evaluate import availability, evaluate_trajectory, reference_trajectory
+from dr_fg.frames import mounting_change
 from dr_fg.gnss.velocity import DopplerVelocityConfig
 from dr_fg.graph import methods as joint
 from dr_fg.graph.config import JointConfig
@@ -258,15 +259,16 @@ def _start_yaw(ctx: RunContext, rel: Trajectory, fixes) -> float:
 
 def vo_statistics(ctx: RunContext) -> dict:
     """The VO's scalar tracking and back-end statistics (:func:`dr_fg.vo.pipeline.run_vo`), JSON-ready
-    (NaN as None), and the camera mounting it found (``T_body_camera``, 4x4 row-major: the drive's,
-    turned by its crab angle)."""
+    (NaN as None), and the camera mounting it found (:func:`dr_fg.frames.mounting_change`: the drive's
+    ``T_body_camera`` turned by minus its crab angle)."""
     res = ctx.vo()
     out = {}
     for key, value in res.stats.items():
         if np.ndim(value) == 0:
             value = value.item() if isinstance(value, np.generic) else value
             out[key] = None if isinstance(value, float) and not np.isfinite(value) else value
-    out["T_body_camera"] = res.T_body_camera.tolist()
+    calibrated = np.asarray(ctx.drive.camera.calibration.T_body_camera, dtype=float)
+    out.update(mounting_change(calibrated, res.T_body_camera))
     return out
 
 

@@ -41,9 +41,10 @@ lever_arm_body_m=None, omega_body_radps=None)``
     with the gyro scale-factor correction ``G`` (key ``scale_i``; 0 without it).
 ``clock_drift_factor(D_i, D_j, A_i, dt_s, noise)``
     1 row, m/s: ``e = D_j - D_i - A_i dt``.
-``nonholonomic_factor(X_i, X_j, C, noise)``
-    1 row, m: ``e = [-sin C, cos C, 0] . (R_i^T + R_j^T)(p_j - p_i) / 2``, the lateral travel against
-    the crab angle ``C`` (rad; a double); zero on any constant-curvature arc of the body origin.
+``nonholonomic_factor(pose_keys, C, noise)``
+    one row per consecutive pair of a pose chain, m: ``e = [-sin C, cos C, 0] . (R_i^T + R_j^T)(p_j -
+    p_i) / 2``, the lateral travel against the crab angle ``C`` (rad; a double); zero on any
+    constant-curvature arc of the body origin.
 
 Cost
 ----

@@ -150,7 +150,8 @@ def test_simulate_run_evaluate_view_report(tmp_path):
     found = np.array(vo_stats["T_body_camera"])
     cos_turn = (np.trace(found[:3, :3] @ calibrated[:3, :3].T) - 1.0) / 2.0
     assert np.degrees(np.arccos(min(cos_turn, 1.0))) < 0.2
-    assert "note: the VO travels" not in res.stdout
+    assert vo_stats["mounting_yaw_change_deg"] == pytest.approx(-vo_stats["crab_deg"], abs=1e-9)
+    assert "estimated the camera mounting" not in " ".join(res.stdout.split())
 
     res = dr_fg("evaluate", str(drive), str(run_dir), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -210,26 +211,18 @@ def test_run_takes_a_config_file_and_the_no_vo_ablation(tmp_path):
     assert len(lines) == 1 and str(cfg) in lines[0] and "lag_s" in lines[0], res.stderr
 
 
-@pytest.mark.parametrize(("crab_deg", "noted"), [(0.98, True), (-0.3, True), (0.04, False), (None, False)])
-def test_the_table_notes_a_camera_mounting_error(capsys, crab_deg, noted):
-    metrics = {"drive": {"name": "d"}, "methods": {}, "diagnostics": {"vo": {"crab_deg": crab_deg}}}
-    _print_table(metrics)
-    out = capsys.readouterr().out
-    assert ("note: the VO travels" in out) is noted
-    if noted:
-        assert f"{crab_deg:+.2f} deg" in out
-
-
 @pytest.mark.parametrize(("yaw_deg", "noted"), [(-0.99, True), (0.2, True), (0.02, False), (None, False)])
-def test_the_table_notes_a_mounting_the_joint_graph_estimated(capsys, yaw_deg, noted):
-    joint = {}
+@pytest.mark.parametrize("estimator", ["vo", "joint"])
+def test_the_table_notes_an_estimated_camera_mounting(capsys, estimator, yaw_deg, noted):
+    found = {}
     if yaw_deg is not None:
-        joint = {"mounting_rotation_change_deg": 1.03, "mounting_yaw_change_deg": yaw_deg}
-    diagnostics = {"joint": joint, "vo": {"crab_deg": 0.01}}
+        found = {"mounting_rotation_change_deg": 1.03, "mounting_yaw_change_deg": yaw_deg}
+    quiet = {"mounting_rotation_change_deg": 0.03, "mounting_yaw_change_deg": 0.01}
+    diagnostics = {"joint": quiet, "vo": quiet, "imu+gps-tc": {"n_blocks": 40}} | {estimator: found}
     metrics = {"drive": {"name": "d"}, "methods": {}, "diagnostics": diagnostics}
     _print_table(metrics)
     out = " ".join(capsys.readouterr().out.split())  # the console wraps long lines
-    assert ("note: joint estimated the camera mounting" in out) is noted
-    assert "note: the VO" not in out
+    assert ("note: " in out) is noted
+    assert (f"note: {estimator} estimated the camera mounting" in out) is noted
     if noted:
         assert f"{yaw_deg:+.2f} deg about body z from T_body_camera (1.03 deg in all" in out

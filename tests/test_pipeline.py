@@ -74,8 +74,9 @@ def test_calibration_before_its_first_estimate(open_sky):
     """'first-estimate' holds the first online wheel scale and gyro bias over at least the fit's
     innovation_min_samples references back to the drive's start; 'prior' keeps scale 1 and bias 0 there.
     After the first estimate both agree."""
-    from dr_fg.pipeline import calibrate
+    from dr_fg.pipeline import accepted_conventional, calibrate
     from dr_fg.products import gnss_products
+    from dr_fg.staged.calibration import fit_gyro_bias, fit_wheel_scale
 
     drive = load_drive(open_sky)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
@@ -86,15 +87,30 @@ def test_calibration_before_its_first_estimate(open_sky):
     assert changed.size and changed[0] > 0
     first = changed[0]
     assert np.all(causal.wheel_scale[:first] == 1.0)
-    # the value held back is the online estimate at its 10th accepted reference, not at its first
+    # the value held back is the online estimate at the n-th accepted reference, not at the first
+    v = gnss.velocity
+    fixes, _ = accepted_conventional(gnss, config)
+    use = fixes.usable()
+    speed, heading = np.where(use, v.speed_mps, np.nan), np.where(use, v.heading_rad, np.nan)
+    can = drive.can
+    scale_fit = fit_wheel_scale(can.t_s, can.wheel_speed_mps, v.t_gps_s, speed, config=config.wheel_scale)
+    bias_fit = fit_gyro_bias(can.t_s, can.yaw_rate_radps, v.t_gps_s, heading, ref_speed_mps=speed,
+                             wheel_speed_mps=can.wheel_speed_mps, config=config.gyro_bias)
+
+    def nth_estimate(online: np.ndarray, n_used: np.ndarray, n: int) -> float:
+        i = np.flatnonzero(np.isfinite(online) & (n_used >= n))[0]
+        assert i > np.flatnonzero(np.isfinite(online))[0]  # a later estimate than the first
+        return online[i]
+
     n = config.wheel_scale.innovation_min_samples
-    later = causal.wheel_scale[first:]
-    steps = np.flatnonzero(np.diff(later) != 0.0)
-    assert steps.size >= n - 1
-    np.testing.assert_array_equal(held.wheel_scale[:first], later[steps[n - 2] + 1])
+    expected = nth_estimate(scale_fit.scale_online, scale_fit.n_used_online, n)
+    np.testing.assert_array_equal(held.wheel_scale[:first], expected)
     np.testing.assert_array_equal(held.wheel_scale[first:], causal.wheel_scale[first:])
     b = np.flatnonzero(causal.gyro_bias_radps != 0.0)[0]
-    assert np.all(held.gyro_bias_radps[:b] == held.gyro_bias_radps[0]) and held.gyro_bias_radps[0] != 0.0
+    assert np.all(causal.gyro_bias_radps[:b] == 0.0)
+    n = config.gyro_bias.innovation_min_samples
+    expected = nth_estimate(bias_fit.bias_online, bias_fit.n_used_online, n)
+    np.testing.assert_array_equal(held.gyro_bias_radps[:b], expected)
     np.testing.assert_array_equal(held.gyro_bias_radps[b:], causal.gyro_bias_radps[b:])
 
 

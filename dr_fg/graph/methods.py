@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dr_fg.frames import mounting_change
 from dr_fg.graph.batch import levenberg_marquardt
 from dr_fg.graph.config import JointConfig
 from dr_fg.graph.inputs import JointInputs
@@ -52,26 +53,12 @@ def _online(ctx: RunContext, use_camera: bool) -> tuple[OnlineResult, float]:
     return ctx._cache[key]
 
 
-def mounting_diagnostics(T_prior: np.ndarray, T_est: np.ndarray) -> dict:
-    """The estimated body-to-camera mounting against the dataset's (both (4, 4) ``T_body_camera``):
-    the estimate (row-major), the angle of the rotation between them, deg, its part about body z,
-    ``R_est = Rz(yaw) R_prior`` (deg; the VO's crab angle is that with the opposite sign), and the lever
-    arm's change, m."""
-    D = T_est[:3, :3] @ T_prior[:3, :3].T
-    angle = np.degrees(np.arccos(np.clip((np.trace(D) - 1.0) / 2.0, -1.0, 1.0)))
-    return {
-        "T_body_camera": T_est.tolist(),
-        "mounting_rotation_change_deg": float(angle),
-        "mounting_yaw_change_deg": float(np.degrees(np.arctan2(D[1, 0], D[0, 0]))),
-        "mounting_lever_change_m": float(np.linalg.norm(T_est[:3, 3] - T_prior[:3, 3])),
-    }
-
-
 def _mounting(ctx: RunContext, T_est: np.ndarray | None) -> dict:
-    """:func:`mounting_diagnostics` against the drive's calibration; empty where it was held fixed."""
+    """:func:`dr_fg.frames.mounting_change` against the drive's calibration; empty where it was held
+    fixed."""
     if T_est is None:
         return {}
-    return mounting_diagnostics(np.asarray(ctx.drive.camera.calibration.T_body_camera, dtype=float), T_est)
+    return mounting_change(np.asarray(ctx.drive.camera.calibration.T_body_camera, dtype=float), T_est)
 
 
 def _diagnostics(ctx: RunContext, res: OnlineResult, wall_s: float) -> dict:

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from dr_fg.errors import DataError
+from dr_fg.frames import rotation_angle_rad
 from dr_fg.io.containers import CameraCalibration
 from dr_fg.vo.config import FrontEndConfig
 
@@ -291,4 +292,4 @@ class FrontEnd:
         H = self.K @ R @ np.linalg.inv(self.K)
         rotated = cv2.perspectiveTransform(kf_u[inlier].reshape(-1, 1, 2), H).reshape(-1, 2)
         parallax = float(np.median(np.linalg.norm(und[inlier] - rotated, axis=1)))
-        return inlier, parallax, float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+        return inlier, parallax, float(rotation_angle_rad(R))
