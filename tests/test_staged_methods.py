@@ -137,6 +137,27 @@ def test_initial_yaw_outvotes_a_faulty_first_heading(drive):
     assert abs(np.degrees(wrap_angle(first_only - yaw0_clean))) > 2.8
 
 
+def test_initial_yaw_ignores_a_mirror_solution_at_the_start(drive):
+    """The first 0.2 s of accepted headings 125 deg off (a two-satellite window's mirror solution that
+    passed every test), then 10 s without a heading, then true ones: the start yaw follows the
+    consensus of the first 30 s, and the correction's outlier gate then skips the four, not the rest.
+    With no consensus span (the first seconds alone) the start is 125 deg off."""
+    true_traj, vo_traj = drive["true_traj"], drive["vo"]
+    t = np.concatenate([T0_GPS_S + np.arange(1.0, 1.2, 0.05), T0_GPS_S + np.arange(11.2, 20.0, 0.1)])
+    mirror = t < T0_GPS_S + 1.2
+    fixes = HeadingFixes(t, wrap_angle(true_traj.yaw_at(t) + np.where(mirror, np.radians(125.0), 0.0)),
+                         np.ones(t.size, dtype=bool))
+    truth0 = true_traj.yaw_at(np.array([vo_traj.t_s[0]]))[0]
+    yaw0 = initial_yaw_rad(vo_traj, fixes)
+    # the VO's yaw drift (0.08 deg/s) over the 11 s to the first true heading separates it from the truth
+    assert abs(np.degrees(wrap_angle(yaw0 - truth0))) < 1.5
+    first_seconds = initial_yaw_rad(vo_traj, fixes, consensus_s=0.0)
+    assert abs(np.degrees(wrap_angle(first_seconds - truth0))) > 120.0
+    run = vo_gps(vo_traj, fixes, p0_enu_m=true_traj.p_enu_m[0], yaw0_rad=yaw0)
+    assert run.diagnostics["n_fixes_gated"] == int(mirror.sum())
+    assert run.diagnostics["n_fixes_used"] == int((~mirror).sum())
+
+
 def test_methods_rank_as_in_the_paper(drive, staged):
     runs = staged["runs"]
     assert tuple(runs) == METHOD_NAMES and all(r.name == n for n, r in runs.items())

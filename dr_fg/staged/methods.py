@@ -61,25 +61,46 @@ class MethodResult:
 
 
 def initial_yaw_rad(
-    traj: Trajectory, fixes: HeadingFixes, *, window_s: float = 5.0, crab_rad: float = 0.0
+    traj: Trajectory,
+    fixes: HeadingFixes,
+    *,
+    window_s: float = 5.0,
+    crab_rad: float = 0.0,
+    consensus_s: float = 30.0,
+    consensus_deg: float = 10.0,
 ) -> float:
     """Yaw at ``traj``'s first pose implied by the accepted headings of its first seconds, rad.
 
     Each accepted heading ``phi_i`` at ``t_i`` implies the start yaw
     ``phi_i - (yaw(t_i) + crab_rad - yaw(t_0))``, the yaw change taken from ``traj`` itself (unwrapped)
     and ``crab_rad`` the angle of its travel against its attitude
-    (:func:`dr_fg.staged.correction.crab_angle_rad`). The result is the circular median of those
-    implied yaws over the ``window_s`` seconds from the first accepted heading: one faulty first heading
-    (a window solved just after the canyon hid most satellites) would otherwise tilt the whole start.
-    Raises EstimationError when no accepted heading falls in the span.
+    (:func:`dr_fg.staged.correction.crab_angle_rad`).
+
+    1. Consensus: among the implied yaws of the ``consensus_s`` seconds from the first accepted heading,
+       the one with the most others within ``consensus_deg`` (the earliest on a tie) picks the
+       consensus; headings outside ``consensus_deg`` of it are not used. A window solved on two
+       satellites can pass every test on a mirror solution 125 deg off (simulated seed 7 with
+       ``max_sigma_deg = 1.5``: the first four accepted headings); taken as the start, it turned the
+       whole trajectory, and the correction's outlier gate then refused every true heading after it.
+    2. The result is the circular median of the consensus headings' implied yaws over the ``window_s``
+       seconds from the first of them: a small fault in the first heading (a window solved just after
+       the canyon hid most satellites) would otherwise tilt the whole start, and a longer span would
+       carry the relative trajectory's own yaw drift into the start.
+
+    Raises EstimationError when no accepted heading falls in the trajectory's span.
     """
     use = fixes.usable() & (fixes.t_s >= traj.t_s[0]) & (fixes.t_s <= traj.t_s[-1])
     if not use.any():
         raise EstimationError("no accepted absolute heading inside the trajectory's time span")
     i = np.flatnonzero(use)
-    i = i[fixes.t_s[i] <= fixes.t_s[i[0]] + window_s]
+    i = i[fixes.t_s[i] <= fixes.t_s[i[0]] + max(consensus_s, window_s)]
     yaw = np.interp(fixes.t_s[i], traj.t_s, traj.yaw_unwrapped_rad)
     implied = fixes.heading_rad[i] - (yaw + crab_rad - traj.yaw_unwrapped_rad[0])
+    near = np.abs(wrap_angle(implied[:, None] - implied[None, :])) <= np.radians(consensus_deg)
+    agree = near[np.argmax(near.sum(1))]
+    t = fixes.t_s[i]
+    member = agree & (t <= t[agree][0] + window_s)
+    implied = implied[member]
     return float(wrap_angle(implied[0] + np.median(wrap_angle(implied - implied[0]))))
 
 

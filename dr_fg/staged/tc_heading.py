@@ -121,7 +121,11 @@ class TcHeadingConfig(StagedConfig):
     reliability_s: float = Field(20.0, ge=0.0)
     reliability_min_epochs: int = Field(10, ge=1)
     reliability_min_span_s: float = Field(5.0, ge=0.0)
-    reliability_max_deviation_deg: float = Field(2.0, gt=0.0)
+    # 1 deg, not 2: on simulated Shinjuku seeds 0-9, windows left with 3-4 satellites, one of them
+    # biased for seconds, passed 2 deg while 1.3-1.6 deg off (seed 6 at 102-106 s); with 1 deg the mean
+    # vo+gps-tc error per 100 m went 0.321 -> 0.229 m (0.6 and 0.8 deg: 0.228, 0.230; 1.5: 0.288) and
+    # 7 % fewer headings were accepted.
+    reliability_max_deviation_deg: float = Field(1.0, gt=0.0)
 
     def window_settings(self) -> WindowSettings:
         return WindowSettings(
