@@ -233,8 +233,31 @@ def test_reliability_rejects_headings_off_the_gyro_propagated_history(step_deg):
     for k in np.flatnonzero(np.isin(res.reason, [TcReason.ACCEPTED, TcReason.UNRELIABLE]))[::7]:
         span = passed & (tau <= tau[k]) & (tau >= tau[k] - cfg.reliability_s - 1e-6)
         assert tau[k] - tau[span].min() >= cfg.reliability_min_span_s
-        dev = np.degrees(np.median(np.abs(wrap_angle(d[span] - d[k]))))
+        excess = np.abs(wrap_angle(d[span] - d[k])) - cfg.reliability_gyro_scale_error * np.abs(
+            gyro[span] - gyro[k]
+        )
+        dev = np.degrees(np.median(excess))
         assert (dev > cfg.reliability_max_deviation_deg) == (res.reason[k] == TcReason.UNRELIABLE)
+
+
+def test_reliability_allows_for_a_gyro_scale_error():
+    """A gyro 2 % off in scale through 90 deg swings of heading: each heading carried over a turn is
+    off by 2 % of it. Without an allowance the test rejects correct headings after the turns; allowing
+    2 % it accepts every one of them, and a heading turned 3 deg on a straight is still rejected."""
+    g = simulate_gnss(Truth(), 80.0, seed=13)
+    tau = g.t_gps_s - T0_GPS_S
+    gyro = 1.02 * np.unwrap(g.true_yaw_rad) + 0.7
+    strict = run(g, TcHeadingConfig(reliability_gyro_scale_error=0.0), gyro_rad=gyro)
+    allowed = run(g, TcHeadingConfig(reliability_gyro_scale_error=0.02), gyro_rad=gyro)
+    settled = tau > 10.0
+    assert np.count_nonzero(strict.reason[settled] == TcReason.UNRELIABLE) > 20
+    assert allowed.accepted[settled].all()
+    # the allowance is for turns only: on a straight drive a 3 deg step of the gyro is still caught
+    g_s = simulate_gnss(STRAIGHT, 40.0, seed=13)
+    tau_s = g_s.t_gps_s - T0_GPS_S
+    step = np.unwrap(g_s.true_yaw_rad) + 0.7 + np.radians(3.0) * (tau_s >= 25.0)
+    res = run(g_s, TcHeadingConfig(reliability_gyro_scale_error=0.02), gyro_rad=step)
+    assert np.all(res.reason[(tau_s > 29.0) & (tau_s < 33.0)] == TcReason.UNRELIABLE)
 
 
 def test_weak_signals_and_low_satellites_are_masked():

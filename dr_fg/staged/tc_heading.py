@@ -51,10 +51,13 @@ Tests, in order (each epoch gets the first reason that applies, see :class:`TcRe
 5. Reliability (the paper's test, made robust): among the epochs of the last ``reliability_s`` that
    passed 1-4 (at least ``reliability_min_epochs`` of them, the oldest at least
    ``reliability_min_span_s`` back, so that a short wrong stretch cannot vouch for itself when a drive
-   begins), the median of ``|wrap(d_j - d_k)|``, ``d =
+   begins), the median of ``|wrap(d_j - d_k)| - reliability_gyro_scale_error * |H_k - H_j|``, ``d =
    estimated heading - gyro heading``, must not exceed ``reliability_max_deviation_deg``. The gyro
    carries every earlier heading to the current epoch; a heading that a reflected signal turned away
-   from the others is rejected even when the window's own tests could not see the fault.
+   from the others is rejected even when the window's own tests could not see the fault. The second
+   term allows for a yaw-rate scale error, which the calibration does not estimate: it turns every
+   carried heading by its share of the turn between the two epochs (1 % of a 90 deg corner is
+   0.9 deg), and without it a 1 % scale error had the test reject headings after the corners.
 """
 
 from __future__ import annotations
@@ -126,6 +129,10 @@ class TcHeadingConfig(StagedConfig):
     # vo+gps-tc error per 100 m went 0.321 -> 0.229 m (0.6 and 0.8 deg: 0.228, 0.230; 1.5: 0.288) and
     # 7 % fewer headings were accepted.
     reliability_max_deviation_deg: float = Field(1.0, gt=0.0)
+    # A car's yaw-rate sensor is often ~1 % off in scale. The demo drive's yaw rate scaled by 1.01:
+    # imu+gps-tc 0.218 m per 100 m with no allowance, 0.094 with 0.5 % (0.092 with the old 2 deg limit).
+    # On seeds 0-9 (exact gyro scale) the allowance costs vo+gps-tc 0.229 -> 0.236 mean (1 %: 0.263).
+    reliability_gyro_scale_error: float = Field(0.005, ge=0.0)
 
     def window_settings(self) -> WindowSettings:
         return WindowSettings(
@@ -271,18 +278,21 @@ def _bias_information(cn0_dbhz: np.ndarray, used: np.ndarray, cfg: TcHeadingConf
     return (cfg.sigma_sat_bias_mps * 10.0 ** (cfg.sat_bias_growth_per_db * deficit)) ** -2
 
 
-def _reliability(t, heading, gyro_heading, ok, span_s: float):
+def _reliability(t, heading, gyro_heading, ok, span_s: float, gyro_scale_error: float):
     """Per epoch (E,): how many epochs of the last ``span_s`` (the current one included) passed, how
-    far back the oldest of them lies (s), and the median over them of ``|wrap(d_j - d_k)|`` with
-    ``d = heading - gyro_heading``, rad: how far the current epoch ``k`` sits from the
-    gyro-propagated headings of the others (NaN where the current epoch did not pass). The absolute
-    value keeps the median free of the wrap at 180 deg."""
+    far back the oldest of them lies (s), and the median over them of ``|wrap(d_j - d_k)| -
+    gyro_scale_error * |H_k - H_j|`` with ``d = heading - gyro_heading`` and ``H = gyro_heading``
+    (unwrapped), rad: how far the current epoch ``k`` sits from the gyro-propagated headings of the
+    others beyond what a gyro scale error could explain (NaN where the current epoch did not pass).
+    The absolute value keeps the median free of the wrap at 180 deg."""
     jc, inside = _trailing(t, np.arange(t.size), _epochs_within(t, span_s) + 1, span_s + 1e-9)
     d = np.where(ok, heading - gyro_heading, np.nan)
     passed = inside & ok[jc]
+    allowed = gyro_scale_error * np.abs(gyro_heading[:, None] - gyro_heading[jc])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # epochs that did not pass: no statistic
-        deviation = np.nanmedian(np.where(passed, np.abs(wrap_angle(d[jc] - d[:, None])), np.nan), axis=1)
+        excess = np.abs(wrap_angle(d[jc] - d[:, None])) - allowed
+        deviation = np.nanmedian(np.where(passed, excess, np.nan), axis=1)
     oldest = np.max(np.where(passed, t[:, None] - t[jc], 0.0), axis=1)
     return passed.sum(1), oldest, deviation
 
@@ -413,7 +423,9 @@ def tc_heading(
     for bad, code in checks:
         reason[(reason == TcReason.ACCEPTED) & bad] = code
     ok = reason == TcReason.ACCEPTED
-    n_passed, oldest, deviation = _reliability(t, out["heading"], H0, ok, cfg.reliability_s)
+    n_passed, oldest, deviation = _reliability(
+        t, out["heading"], H0, ok, cfg.reliability_s, cfg.reliability_gyro_scale_error
+    )
     short = (n_passed < cfg.reliability_min_epochs) | (oldest < cfg.reliability_min_span_s)
     reason[ok & short] = TcReason.SHORT_HISTORY
     reason[ok & ~short & (deviation > np.radians(cfg.reliability_max_deviation_deg))] = TcReason.UNRELIABLE
