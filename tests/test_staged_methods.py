@@ -145,8 +145,8 @@ def test_initial_yaw_ignores_a_mirror_solution_at_the_start(drive):
     true_traj, vo_traj = drive["true_traj"], drive["vo"]
     t = np.concatenate([T0_GPS_S + np.arange(1.0, 1.2, 0.05), T0_GPS_S + np.arange(11.2, 20.0, 0.1)])
     mirror = t < T0_GPS_S + 1.2
-    fixes = HeadingFixes(t, wrap_angle(true_traj.yaw_at(t) + np.where(mirror, np.radians(125.0), 0.0)),
-                         np.ones(t.size, dtype=bool))
+    heading = wrap_angle(true_traj.yaw_at(t) + np.where(mirror, np.radians(125.0), 0.0))
+    fixes = HeadingFixes(t, heading, np.ones(t.size, dtype=bool))
     truth0 = true_traj.yaw_at(np.array([vo_traj.t_s[0]]))[0]
     yaw0 = initial_yaw_rad(vo_traj, fixes)
     # the VO's yaw drift (0.08 deg/s) over the 11 s to the first true heading separates it from the truth
