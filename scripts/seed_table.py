@@ -76,8 +76,10 @@ def main() -> None:
     r2 = mean_e[col["vo+gps-tc"]] / mean_e[col["vo+gps"]]
     print("| mean | " + " | ".join(cells) + f" | {r1:.2f} | {r2:.2f} | {np.nanmean(avail):.0%} |")
 
-    j, tc, b = col["joint"], col["vo+gps-tc"], col["joint-batch"]
+    j, tc, b, conv = col["joint"], col["vo+gps-tc"], col["joint-batch"], col["vo+gps"]
     checks = {
+        "vo+gps-tc <= vo+gps": err[:, tc] <= err[:, conv],
+        "vo+gps-tc <= 0.5 x vo+gps": err[:, tc] <= 0.5 * err[:, conv],
         "joint <= 0.8 x vo+gps-tc": err[:, j] <= 0.8 * err[:, tc],
         "joint-batch <= joint": err[:, b] <= err[:, j],
         "heading RMS joint <= vo+gps-tc": head[:, j] <= head[:, tc],
