@@ -111,6 +111,9 @@ def simulate(
     camera_focal_error: Annotated[
         float, typer.Option(help="Focal-length calibration error written to dataset.toml (0.005: 0.5 %).")
     ] = 0.0,
+    gyro_scale_error: Annotated[
+        float, typer.Option(help="Scale-factor error of the CAN yaw rate (0.01: it reads 1 % high).")
+    ] = 0.0,
 ) -> None:
     """Simulate an urban-canyon drive in the dr-fg/1 format."""
     from dr_fg.sim import simulate as run_simulation
@@ -125,6 +128,7 @@ def simulate(
         nav=nav,
         camera=not no_camera,
         camera_focal_error=camera_focal_error,
+        gyro_scale_error=gyro_scale_error,
     )
     typer.echo(f"wrote {path}")
 

@@ -175,9 +175,10 @@ def test_run_takes_a_config_file_and_the_no_vo_ablation(tmp_path):
     drive = tmp_path / "drive"
     res = dr_fg(
         "simulate", "--out", str(drive), "--seed", "3", "--length-m", "120", "--camera-scale", "0.25",
-        tmp_path=tmp_path,
+        "--gyro-scale-error", "0.01", tmp_path=tmp_path,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
+    assert json.loads((drive / "truth" / "sensors.json").read_text())["gyro_scale_error"] == 0.01
     cfg = tmp_path / "settings.toml"
     cfg.write_text('methods = ["joint"]\n[graph.smoother]\nlag_s = 3.0\n')
     res = dr_fg(

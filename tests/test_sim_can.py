@@ -49,3 +49,26 @@ def test_gyro_bias_and_noise(can_and_motion):
     err_deg = np.degrees(log.yaw_rate_radps - truth.yaw_rate_radps)
     assert np.mean(err_deg) == pytest.approx(np.mean(bias_deg), abs=0.005)
     assert np.std(err_deg - bias_deg) == pytest.approx(np.hypot(0.05, 0.01 / np.sqrt(12)), rel=0.1)
+
+
+def test_gyro_scale_error(can_and_motion):
+    """With a scale error the gyro reports (1 + e) times the true rate; the random draws are the same,
+    so the only difference from the exact gyro is e times the true rate (within the CAN resolution),
+    and a least-squares fit of the bias-free rate against the truth recovers 1 + e."""
+    log, truth, motion = can_and_motion
+    scaled, truth_s = simulate_can(1.0e9, motion, CanParams(gyro_scale_error=0.01), np.random.default_rng(5))
+    assert np.array_equal(truth_s.gyro_bias_radps, truth.gyro_bias_radps)
+    diff = scaled.yaw_rate_radps - log.yaw_rate_radps - 0.01 * truth.yaw_rate_radps
+    assert np.max(np.abs(diff)) <= np.radians(0.01) + 1e-12
+    x = truth.yaw_rate_radps
+    fitted = np.sum((scaled.yaw_rate_radps - truth.gyro_bias_radps) * x) / np.sum(x**2)
+    assert fitted == pytest.approx(1.01, abs=2e-3)
+
+
+def test_gyro_scale_error_is_checked_and_recorded():
+    from dr_fg.errors import ConfigError
+    from dr_fg.sim.scenarios import scenario
+
+    assert scenario("shinjuku", gyro_scale_error=0.01).can.gyro_scale_error == 0.01
+    with pytest.raises(ConfigError, match="gyro_scale_error"):
+        scenario("shinjuku", gyro_scale_error=0.5)

@@ -17,7 +17,7 @@ DEMO_CAMERA_SCALE = 0.5
 
 def simulate(scenario: str, out_dir: str | Path, *, seed: int = 0, length_m: float | None = None,
              camera_scale: float = 1.0, trajectory: str | Path | None = None, nav: str | Path | None = None,
-             camera: bool = True, camera_focal_error: float = 0.0) -> Path:
+             camera: bool = True, camera_focal_error: float = 0.0, gyro_scale_error: float = 0.0) -> Path:
     """Simulate one drive and write it as a ``dr-fg/1`` folder.
 
     Parameters
@@ -42,6 +42,9 @@ def simulate(scenario: str, out_dir: str | Path, *, seed: int = 0, length_m: flo
     camera_focal_error
         Calibration error of the written focal length: ``dataset.toml`` gets (1 + e) times the focal
         length the frames were rendered with (the truth keeps the rendered one).
+    gyro_scale_error
+        Scale-factor error of the CAN yaw rate: it reports (1 + e) times the true rate (recorded in
+        ``truth/sensors.json``).
 
     Returns
     -------
@@ -58,7 +61,8 @@ def simulate(scenario: str, out_dir: str | Path, *, seed: int = 0, length_m: flo
     from dr_fg.sim.writer import write_drive
 
     sc = make_scenario(scenario, seed=seed, length_m=length_m, camera_scale=camera_scale,
-                       trajectory=trajectory, nav=nav, camera=camera, camera_focal_error=camera_focal_error)
+                       trajectory=trajectory, nav=nav, camera=camera, camera_focal_error=camera_focal_error,
+                       gyro_scale_error=gyro_scale_error)
     return write_drive(out_dir, generate(sc))
 
 

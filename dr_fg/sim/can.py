@@ -2,7 +2,8 @@
 
 Wheel speed carries a scale error (tyre radius, 1-4 % per drive), white noise and the CAN speed
 resolution; it reads exactly zero at a standstill. The yaw-rate gyro carries a bias of 0.1-0.6 deg/s that
-drifts as a slow random walk, white noise and the CAN resolution.
+drifts as a slow random walk, white noise and the CAN resolution, and a scale-factor error when one is
+asked for (none by default; automotive yaw-rate sensors are often ~1 % off).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ class CanParams:
     gyro_bias_walk_degps_per_sqrt_s : random-walk intensity of the bias, deg/s/sqrt(s).
     gyro_noise_degps : white noise of the gyro rate, deg/s.
     gyro_quantum_degps : CAN yaw-rate resolution, deg/s.
+    gyro_scale_error : scale-factor error of the gyro (fraction): it reports (1 + e) times the true rate.
     """
 
     period_s: float = 0.012
@@ -42,6 +44,7 @@ class CanParams:
     gyro_bias_walk_degps_per_sqrt_s: float = 0.002
     gyro_noise_degps: float = 0.05
     gyro_quantum_degps: float = 0.01
+    gyro_scale_error: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -97,7 +100,8 @@ def simulate_can(t0_gps_s: float, motion: Motion, params: CanParams,
     bias0 = rng.choice([-1.0, 1.0]) * rng.uniform(*params.gyro_bias_range_degps)
     walk = params.gyro_bias_walk_degps_per_sqrt_s * np.sqrt(params.period_s)
     bias_deg = bias0 + np.concatenate([[0.0], np.cumsum(walk * rng.standard_normal(t.size - 1))])
-    gyro_deg = np.degrees(rate) + bias_deg + params.gyro_noise_degps * rng.standard_normal(t.size)
+    gyro_deg = (1.0 + params.gyro_scale_error) * np.degrees(rate) + bias_deg
+    gyro_deg = gyro_deg + params.gyro_noise_degps * rng.standard_normal(t.size)
     gyro_deg = np.round(gyro_deg / params.gyro_quantum_degps) * params.gyro_quantum_degps
     log = CanLog(t_s=t0_gps_s + t, wheel_speed_mps=wheel, yaw_rate_radps=np.radians(gyro_deg))
     return log, CanTruth(wheel_scale=float(scale), gyro_bias_radps=np.radians(bias_deg), speed_mps=speed,

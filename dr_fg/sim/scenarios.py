@@ -79,7 +79,7 @@ SCENARIOS = ("shinjuku", "open-sky")
 
 def scenario(name: str, *, seed: int = 0, length_m: float | None = None, camera_scale: float = 1.0,
              trajectory: str | Path | None = None, nav: str | Path | None = None,
-             camera: bool = True, camera_focal_error: float = 0.0) -> Scenario:
+             camera: bool = True, camera_focal_error: float = 0.0, gyro_scale_error: float = 0.0) -> Scenario:
     """The resolved parameters of a named scenario.
 
     Parameters
@@ -100,6 +100,9 @@ def scenario(name: str, *, seed: int = 0, length_m: float | None = None, camera_
         Whether to render camera frames.
     camera_focal_error
         Calibration error of the focal length written to ``dataset.toml`` (fraction; |e| < 0.1).
+    gyro_scale_error
+        Scale-factor error of the CAN yaw rate (fraction; |e| < 0.1): it reports (1 + e) times the true
+        rate.
 
     Raises
     ------
@@ -116,6 +119,8 @@ def scenario(name: str, *, seed: int = 0, length_m: float | None = None, camera_
         raise ConfigError(f"camera_scale must be in (0, 4], got {camera_scale!r}")
     if not (isinstance(camera_focal_error, int | float) and abs(camera_focal_error) < 0.1):
         raise ConfigError(f"camera_focal_error must be a fraction in (-0.1, 0.1), got {camera_focal_error!r}")
+    if not (isinstance(gyro_scale_error, int | float) and abs(gyro_scale_error) < 0.1):
+        raise ConfigError(f"gyro_scale_error must be a fraction in (-0.1, 0.1), got {gyro_scale_error!r}")
     for what, p in (("trajectory", trajectory), ("nav", nav)):
         if p is not None and not Path(p).is_file():
             raise ConfigError(f"{what} file {p} does not exist")
@@ -123,6 +128,7 @@ def scenario(name: str, *, seed: int = 0, length_m: float | None = None, camera_
         name=name, seed=seed, route=route,
         buildings=None if name == "open-sky" else BuildingParams(),
         camera=CameraParams(focal_error=float(camera_focal_error)),
+        can=CanParams(gyro_scale_error=float(gyro_scale_error)),
         camera_enabled=bool(camera), camera_scale=float(camera_scale),
         trajectory=None if trajectory is None else str(Path(trajectory).resolve()),
         trajectory_length_m=None if trajectory is None or length_m is None else float(length_m),

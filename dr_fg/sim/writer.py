@@ -162,6 +162,7 @@ def _truth_files(folder: Path, sim: SimulatedDrive) -> None:
     write_json(folder / "sensors.json", {
         **camera,
         "wheel_scale": ct.wheel_scale,
+        "gyro_scale_error": sim.scenario.can.gyro_scale_error,
         "gyro_bias_degps": {"start": bias[0], "end": bias[-1], "mean": bias.mean(), "min": bias.min(),
                             "max": bias.max()},
         "clock_drift_mps": {"start": C_MPS * g.clock_drift[0], "end": C_MPS * g.clock_drift[-1]},
