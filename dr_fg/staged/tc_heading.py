@@ -127,7 +127,7 @@ class TcHeadingConfig(StagedConfig):
     # 1 deg, not 2: on simulated Shinjuku seeds 0-9, windows left with 3-4 satellites, one of them
     # biased for seconds, passed 2 deg while 1.3-1.6 deg off (seed 6 at 102-106 s); with 1 deg the mean
     # vo+gps-tc error per 100 m went 0.321 -> 0.229 m (0.6 and 0.8 deg: 0.228, 0.230; 1.5: 0.288) and
-    # 7 % fewer headings were accepted.
+    # 8 % fewer headings were accepted.
     reliability_max_deviation_deg: float = Field(1.0, gt=0.0)
     # A car's yaw-rate sensor is often ~1 % off in scale. The demo drive's yaw rate scaled by 1.01:
     # imu+gps-tc 0.218 m per 100 m with no allowance, 0.094 with 0.5 % (0.092 with the old 2 deg limit).
