@@ -30,8 +30,12 @@ def values_for(T_i: gtsam.Pose3, T_j: gtsam.Pose3, crab_rad: float) -> gtsam.Val
 def pose_residual(T_i, T_j, crab_rad, jacobians=True):
     """The residual of one pair, its arrays with the pair axis dropped."""
     out = nonholonomic.residual(
-        T_i.rotation().matrix()[None], T_i.translation()[None], T_j.rotation().matrix()[None],
-        T_j.translation()[None], crab_rad, jacobians,
+        T_i.rotation().matrix()[None],
+        T_i.translation()[None],
+        T_j.rotation().matrix()[None],
+        T_j.translation()[None],
+        crab_rad,
+        jacobians,
     )
     return tuple(None if a is None else a[0] for a in out)
 
@@ -132,7 +136,8 @@ def test_the_residual_does_not_depend_on_where_the_pair_is_in_the_world():
     for T_i, T_j, c in states(3):
         world = gtsam.Pose3(gtsam.Rot3.Ypr(*rng.uniform(-np.pi, np.pi, 3)), rng.normal(0.0, 100.0, 3))
         np.testing.assert_allclose(
-            pose_residual(world.compose(T_i), world.compose(T_j), c)[0], pose_residual(T_i, T_j, c)[0],
+            pose_residual(world.compose(T_i), world.compose(T_j), c)[0],
+            pose_residual(T_i, T_j, c)[0],
             atol=1e-9,
         )
 

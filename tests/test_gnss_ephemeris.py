@@ -56,8 +56,9 @@ def test_consecutive_broadcast_fits_agree_at_their_midpoint(eph):
     for p in np.unique(eph.prn):
         rows = np.flatnonzero(eph.prn == p)
         rows = rows[np.argsort(eph.toe_s[rows])]
-        pairs += [(a, b) for a, b in zip(rows[:-1], rows[1:], strict=True)
-                  if eph.toe_s[b] - eph.toe_s[a] == 7200.0]
+        pairs += [
+            (a, b) for a, b in zip(rows[:-1], rows[1:], strict=True) if eph.toe_s[b] - eph.toe_s[a] == 7200.0
+        ]
     pairs = np.array(pairs)
     assert len(pairs) > 50
     t_mid = eph.toe_s[pairs].mean(axis=1)

@@ -63,8 +63,12 @@ def test_first_fix_looks_past_the_first_block(esbc):
     obs, eph = esbc
     k = 3
     long = dataclasses.replace(
-        obs, t_gps_s=np.tile(obs.t_gps_s, k), pseudorange_m=np.tile(obs.pseudorange_m, (k, 1)),
-        doppler_hz=np.tile(obs.doppler_hz, (k, 1)), cn0_dbhz=np.tile(obs.cn0_dbhz, (k, 1)))
+        obs,
+        t_gps_s=np.tile(obs.t_gps_s, k),
+        pseudorange_m=np.tile(obs.pseudorange_m, (k, 1)),
+        doppler_hz=np.tile(obs.doppler_hz, (k, 1)),
+        cn0_dbhz=np.tile(obs.cn0_dbhz, (k, 1)),
+    )
     long.pseudorange_m[:300, 3:] = np.nan
     pos, _, valid = single_point_positions(long, eph)
     assert np.flatnonzero(valid)[0] == 300

@@ -26,8 +26,13 @@ def test_gps_seconds_match_datetime_and_invert(dt):
 def test_vectorised_and_rounding_carries_into_the_minute():
     t = gps_seconds([2020, 2020], [6, 12], [25, 31], [0, 23], [59, 59], [59.99999996, 59.99999999])
     y, mo, d, h, mi, s = calendar(t)
-    assert (y.tolist(), mo.tolist(), d.tolist(), h.tolist(), mi.tolist()) == ([2020, 2021], [6, 1], [25, 1],
-                                                                             [1, 0], [0, 0])
+    assert (y.tolist(), mo.tolist(), d.tolist(), h.tolist(), mi.tolist()) == (
+        [2020, 2021],
+        [6, 1],
+        [25, 1],
+        [1, 0],
+        [0, 0],
+    )
     np.testing.assert_array_equal(s, [0.0, 0.0])
 
 

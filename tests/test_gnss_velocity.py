@@ -60,8 +60,9 @@ def test_range_rate_model_equals_gtsam_doppler_factor(esbc):
     for e, s in np.argwhere(vel.used):
         v = vel.v_ecef_mps[e]
         p_s, v_s = sat.pos_ecef_m[e, s], sat.vel_ecef_mps[e, s]
-        factor = gtsam.DopplerFactor(0, 1, 2, obs.doppler_hz[e, s], GPS_L1_WAVELENGTH_M, p_s, v_s, rx, dt,
-                                     sat.clock_drift[e, s], model)
+        factor = gtsam.DopplerFactor(
+            0, 1, 2, obs.doppler_hz[e, s], GPS_L1_WAVELENGTH_M, p_s, v_s, rx, dt, sat.clock_drift[e, s], model
+        )
         values = gtsam.Values()
         values.insert(0, v)
         values.insert(1, 0.0)  # its clock states are biases in seconds; drift = (curr - prev) / dt
@@ -70,8 +71,15 @@ def test_range_rate_model_equals_gtsam_doppler_factor(esbc):
         sagnac = OMEGA_E_RADPS / C_MPS * (v_s[1] * rx[0] + p_s[1] * v[0] - v_s[0] * rx[1] - p_s[0] * v[1])
         theirs.append(factor.unwhitenedError(values)[0] + sagnac)
         prr = -GPS_L1_WAVELENGTH_M * obs.doppler_hz[e, s]
-        ours.append(range_rate_mps(rx, v, vel.clock_drift_mps[e], dataclasses.replace(
-            sat, pos_ecef_m=p_s, vel_ecef_mps=v_s, clock_drift=sat.clock_drift[e, s])) - prr)
+        ours.append(
+            range_rate_mps(
+                rx,
+                v,
+                vel.clock_drift_mps[e],
+                dataclasses.replace(sat, pos_ecef_m=p_s, vel_ecef_mps=v_s, clock_drift=sat.clock_drift[e, s]),
+            )
+            - prr
+        )
     assert len(ours) > 900
     np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-6)
     # ... and our residuals are these errors with the opposite sign.
@@ -109,8 +117,9 @@ def test_weighted_fix_equals_a_direct_least_squares_solution(esbc):
     x, *_ = np.linalg.lstsq(H / sigma[:, None], y / sigma, rcond=None)
     np.testing.assert_allclose(vel.v_ecef_mps[e], x[:3], atol=1e-10)
     np.testing.assert_allclose(vel.clock_drift_mps[e], x[3], atol=1e-10)
-    np.testing.assert_allclose(vel.cov[e], np.linalg.inv((H / sigma[:, None]).T @ (H / sigma[:, None])),
-                               rtol=1e-8)
+    np.testing.assert_allclose(
+        vel.cov[e], np.linalg.inv((H / sigma[:, None]).T @ (H / sigma[:, None])), rtol=1e-8
+    )
 
 
 def test_faulty_satellite_is_excluded(esbc):
@@ -127,8 +136,12 @@ def test_faulty_satellite_is_excluded(esbc):
     median, p95 = _speed_stats(vel)
     assert median <= 0.03 and p95 <= 0.06
     # Without exclusion the fault would show in the velocity.
-    no_raim = doppler_velocity(dataclasses.replace(obs, doppler_hz=doppler), sat, rx,
-                               config=DopplerVelocityConfig(false_alarm_probability=1e-300))
+    no_raim = doppler_velocity(
+        dataclasses.replace(obs, doppler_hz=doppler),
+        sat,
+        rx,
+        config=DopplerVelocityConfig(false_alarm_probability=1e-300),
+    )
     assert _speed_stats(no_raim)[0] > 0.1
 
 
@@ -165,9 +178,17 @@ def test_equal_weighting_needs_no_cn0(esbc):
     assert vel.valid.all() and _speed_stats(vel)[0] <= 0.03
 
 
-@pytest.mark.parametrize("bad", [dict(elevation_mask_deg=95.0), dict(sigma_floor_mps=0.0),
-                                 dict(cn0_coeff_m2hz_ps2=-1.0), dict(weighting="snr"),
-                                 dict(false_alarm_probability=1.0), dict(max_condition=0.5)])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(elevation_mask_deg=95.0),
+        dict(sigma_floor_mps=0.0),
+        dict(cn0_coeff_m2hz_ps2=-1.0),
+        dict(weighting="snr"),
+        dict(false_alarm_probability=1.0),
+        dict(max_condition=0.5),
+    ],
+)
 def test_bad_config_is_a_config_error(bad):
     with pytest.raises(ConfigError):
         DopplerVelocityConfig(**bad)

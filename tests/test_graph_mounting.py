@@ -31,15 +31,18 @@ def turn_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
 @pytest.fixture(scope="module")
 def canyon_camera(tmp_path_factory):
     """150 m of the Shinjuku canyon, seed 1, rendered at 320 x 240, with the mounting 1 deg off."""
-    path = simulate("shinjuku", tmp_path_factory.mktemp("sim") / "mount", seed=1, length_m=150.0,
-                    camera_scale=0.25)
+    path = simulate(
+        "shinjuku", tmp_path_factory.mktemp("sim") / "mount", seed=1, length_m=150.0, camera_scale=0.25
+    )
     drive = load_drive(path)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
     true = np.asarray(drive.camera.calibration.T_body_camera, dtype=float)
     wrong = true.copy()
     wrong[:3, :3] = rot_zyx(np.radians(1.0), 0.0, 0.0) @ true[:3, :3]
-    off = replace(drive, camera=replace(drive.camera, calibration=replace(drive.camera.calibration,
-                                                                           T_body_camera=wrong)))
+    off = replace(
+        drive,
+        camera=replace(drive.camera, calibration=replace(drive.camera.calibration, T_body_camera=wrong)),
+    )
     ref = reference_trajectory(drive.reference)
     inputs = JointInputs.from_drive(off, gnss, p0_enu_m=ref.p_enu_m[0], camera=True)
     return inputs, ref, true

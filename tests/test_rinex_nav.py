@@ -15,11 +15,27 @@ from dr_fg.io.containers import EPHEMERIS_FIELDS
 from dr_fg.io.rinex_nav import read_nav
 
 GEORINEX_NAMES = {
-    "af0_s": "SVclockBias", "af1": "SVclockDrift", "af2_per_s": "SVclockDriftRate", "iode": "IODE",
-    "crs_m": "Crs", "delta_n_radps": "DeltaN", "m0_rad": "M0", "cuc_rad": "Cuc", "e": "Eccentricity",
-    "cus_rad": "Cus", "sqrt_a_sqrtm": "sqrtA", "cic_rad": "Cic", "omega0_rad": "Omega0", "cis_rad": "Cis",
-    "i0_rad": "Io", "crc_m": "Crc", "omega_rad": "omega", "omega_dot_radps": "OmegaDot",
-    "idot_radps": "IDOT", "health": "health", "tgd_s": "TGD",
+    "af0_s": "SVclockBias",
+    "af1": "SVclockDrift",
+    "af2_per_s": "SVclockDriftRate",
+    "iode": "IODE",
+    "crs_m": "Crs",
+    "delta_n_radps": "DeltaN",
+    "m0_rad": "M0",
+    "cuc_rad": "Cuc",
+    "e": "Eccentricity",
+    "cus_rad": "Cus",
+    "sqrt_a_sqrtm": "sqrtA",
+    "cic_rad": "Cic",
+    "omega0_rad": "Omega0",
+    "cis_rad": "Cis",
+    "i0_rad": "Io",
+    "crc_m": "Crc",
+    "omega_rad": "omega",
+    "omega_dot_radps": "OmegaDot",
+    "idot_radps": "IDOT",
+    "health": "health",
+    "tgd_s": "TGD",
 }
 
 
@@ -57,15 +73,19 @@ def _rinex2_nav_text(eph, rows: np.ndarray) -> str:
     y, mo, d, h, mi, s = calendar(eph.toc_s[rows])
     week = np.floor(eph.toe_s[rows] / 604800.0)
     for k, i in enumerate(rows):
-        lines.append(f"{eph.prn[i]:2d} {y[k] % 100:02d} {mo[k]:2d} {d[k]:2d} {h[k]:2d} {mi[k]:2d}{s[k]:5.1f}"
-                     + "".join(_d19(v) for v in (eph.af0_s[i], eph.af1[i], eph.af2_per_s[i])))
-        orbit = ((eph.iode[i], eph.crs_m[i], eph.delta_n_radps[i], eph.m0_rad[i]),
-                 (eph.cuc_rad[i], eph.e[i], eph.cus_rad[i], eph.sqrt_a_sqrtm[i]),
-                 (eph.toe_s[i] - week[k] * 604800.0, eph.cic_rad[i], eph.omega0_rad[i], eph.cis_rad[i]),
-                 (eph.i0_rad[i], eph.crc_m[i], eph.omega_rad[i], eph.omega_dot_radps[i]),
-                 (eph.idot_radps[i], 1.0, week[k], 0.0),
-                 (2.0, eph.health[i], eph.tgd_s[i], eph.iode[i]),
-                 (eph.toe_s[i] - week[k] * 604800.0 - 30.0, 4.0))
+        lines.append(
+            f"{eph.prn[i]:2d} {y[k] % 100:02d} {mo[k]:2d} {d[k]:2d} {h[k]:2d} {mi[k]:2d}{s[k]:5.1f}"
+            + "".join(_d19(v) for v in (eph.af0_s[i], eph.af1[i], eph.af2_per_s[i]))
+        )
+        orbit = (
+            (eph.iode[i], eph.crs_m[i], eph.delta_n_radps[i], eph.m0_rad[i]),
+            (eph.cuc_rad[i], eph.e[i], eph.cus_rad[i], eph.sqrt_a_sqrtm[i]),
+            (eph.toe_s[i] - week[k] * 604800.0, eph.cic_rad[i], eph.omega0_rad[i], eph.cis_rad[i]),
+            (eph.i0_rad[i], eph.crc_m[i], eph.omega_rad[i], eph.omega_dot_radps[i]),
+            (eph.idot_radps[i], 1.0, week[k], 0.0),
+            (2.0, eph.health[i], eph.tgd_s[i], eph.iode[i]),
+            (eph.toe_s[i] - week[k] * 604800.0 - 30.0, 4.0),
+        )
         lines += ["   " + "".join(_d19(float(v)) for v in row) for row in orbit]
     return "\n".join(lines) + "\n"
 
@@ -82,8 +102,10 @@ def test_rinex2_gz_nav(esbc_eph, tmp_path):
 
 def test_glonass_nav_is_rejected(tmp_path):
     path = tmp_path / "glo.rnx"
-    path.write_text(f"{'     3.04           N: GNSS NAV DATA    R: GLONASS':<60}RINEX VERSION / TYPE\n"
-                    f"{'':<60}END OF HEADER\n")
+    path.write_text(
+        f"{'     3.04           N: GNSS NAV DATA    R: GLONASS':<60}RINEX VERSION / TYPE\n"
+        f"{'':<60}END OF HEADER\n"
+    )
     with pytest.raises(DataError, match="GPS or mixed") as err:
         read_nav(path)
     assert err.value.path == path and err.value.row == 1
@@ -93,7 +115,7 @@ def test_truncated_record_names_its_row(esbc_nav, tmp_path):
     lines = gzip.decompress(esbc_nav.read_bytes()).decode().splitlines()
     i = next(k for k, line in enumerate(lines) if line.startswith("G13"))
     path = tmp_path / "cut.rnx"
-    path.write_text("\n".join(lines[:i + 4] + lines[i + 8:]) + "\n")
+    path.write_text("\n".join(lines[: i + 4] + lines[i + 8 :]) + "\n")
     with pytest.raises(DataError, match="fewer than 8 lines") as err:
         read_nav(path)
     assert err.value.row == i + 1
@@ -112,7 +134,9 @@ def test_blank_required_value_names_its_row(esbc_nav, tmp_path):
 
 def test_no_gps_records(tmp_path):
     path = tmp_path / "empty.rnx"
-    path.write_text(f"{'     3.04           N: GNSS NAV DATA    M: MIXED':<60}RINEX VERSION / TYPE\n"
-                    f"{'':<60}END OF HEADER\n")
+    path.write_text(
+        f"{'     3.04           N: GNSS NAV DATA    M: MIXED':<60}RINEX VERSION / TYPE\n"
+        f"{'':<60}END OF HEADER\n"
+    )
     with pytest.raises(DataError, match="no GPS ephemeris"):
         read_nav(path)

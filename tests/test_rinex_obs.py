@@ -79,15 +79,18 @@ def test_gzip_and_hatanaka_give_the_same_observations(esbc_obs, esbc_text, tmp_p
 
 def _rinex2_text(obs, n_epochs: int) -> str:
     """A RINEX 2.11 rendering of the first epochs of ``obs`` (C1 D1 S1), for the georinex path."""
+
     def h(content: str, label: str) -> str:
         return f"{content:<60}{label}"
 
     x, y, z = obs.approx_position_ecef_m
-    lines = [h("     2.11           OBSERVATION DATA    G (GPS)", "RINEX VERSION / TYPE"),
-             h(f"{x:14.4f}{y:14.4f}{z:14.4f}", "APPROX POSITION XYZ"),
-             h("     3    C1    D1    S1", "# / TYPES OF OBSERV"),
-             h("  2020     6    25     0     0    0.0000000     GPS", "TIME OF FIRST OBS"),
-             h("", "END OF HEADER")]
+    lines = [
+        h("     2.11           OBSERVATION DATA    G (GPS)", "RINEX VERSION / TYPE"),
+        h(f"{x:14.4f}{y:14.4f}{z:14.4f}", "APPROX POSITION XYZ"),
+        h("     3    C1    D1    S1", "# / TYPES OF OBSERV"),
+        h("  2020     6    25     0     0    0.0000000     GPS", "TIME OF FIRST OBS"),
+        h("", "END OF HEADER"),
+    ]
     yr, mo, d, hr, mi, s = calendar(obs.t_gps_s[:n_epochs])
     values = np.stack([obs.pseudorange_m, obs.doppler_hz, obs.cn0_dbhz], axis=-1)
     for e in range(n_epochs):
@@ -95,9 +98,11 @@ def _rinex2_text(obs, n_epochs: int) -> str:
         sats = "".join(f"G{obs.prn[c]:2d}" for c in cols)
         epoch = f" {yr[e] % 100:02d} {mo[e]:2d} {d[e]:2d} {hr[e]:2d} {mi[e]:2d}{s[e]:11.7f}  0{cols.size:3d}"
         lines.append(epoch + sats[:36])
-        lines += [" " * 32 + sats[k:k + 36] for k in range(36, len(sats), 36)]
-        lines += ["".join(f"{v:14.3f}  " if np.isfinite(v) else " " * 16 for v in values[e, c]).rstrip()
-                  for c in cols]
+        lines += [" " * 32 + sats[k : k + 36] for k in range(36, len(sats), 36)]
+        lines += [
+            "".join(f"{v:14.3f}  " if np.isfinite(v) else " " * 16 for v in values[e, c]).rstrip()
+            for c in cols
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -154,8 +159,13 @@ def test_moving_marker_or_zero_position_means_no_approx_position(esbc_text, tmp_
     moving.write_text(_header_with(esbc_text, "GEODETIC            ", "GROUND_CRAFT        "))
     assert read_obs(moving, use_cache=False).approx_position_ecef_m is None
     zero = tmp_path / "zero.rnx"
-    zero.write_text(_header_with(esbc_text, "  3582105.2910   532589.7313  5232754.8054",
-                                 "        0.0000        0.0000        0.0000"))
+    zero.write_text(
+        _header_with(
+            esbc_text,
+            "  3582105.2910   532589.7313  5232754.8054",
+            "        0.0000        0.0000        0.0000",
+        )
+    )
     assert read_obs(zero, use_cache=False).approx_position_ecef_m is None
 
 
@@ -193,9 +203,7 @@ def test_unreadable_value_names_its_row(esbc_text, tmp_path):
 def test_event_records_are_skipped(esbc_obs, esbc_text, tmp_path):
     lines = esbc_text.splitlines()
     i = lines.index("> 2020 06 25 00 01 00.0000000  0 43")
-    event = [">" + " " * 30 + "4  2",
-             f"{'inserted comment':<60}COMMENT",
-             f"{'another comment':<60}COMMENT"]
+    event = [">" + " " * 30 + "4  2", f"{'inserted comment':<60}COMMENT", f"{'another comment':<60}COMMENT"]
     path = tmp_path / "event.rnx"
     path.write_text("\n".join(lines[:i] + event + lines[i:]) + "\n")
     _assert_same_obs(read_obs(path, use_cache=False), read_obs(esbc_obs, use_cache=False))
@@ -203,8 +211,13 @@ def test_event_records_are_skipped(esbc_obs, esbc_text, tmp_path):
 
 def test_other_time_system_is_rejected(esbc_text, tmp_path):
     path = tmp_path / "glo.rnx"
-    path.write_text(_header_with(esbc_text, "0.0000000     GPS         TIME OF FIRST OBS",
-                                 "0.0000000     GLO         TIME OF FIRST OBS"))
+    path.write_text(
+        _header_with(
+            esbc_text,
+            "0.0000000     GPS         TIME OF FIRST OBS",
+            "0.0000000     GLO         TIME OF FIRST OBS",
+        )
+    )
     with pytest.raises(DataError, match="GLO"):
         read_obs(path, use_cache=False)
 

@@ -53,8 +53,12 @@ def test_frames_are_trackable_and_match_the_truth_poses(drive_and_renderer):
     moving = np.flatnonzero(speed > 5.0)
     K = track.calibration.K
     for i in moving[[0, len(moving) // 2, -2]]:
-        imgs = [renderer.render(track.R_enu_camera[k], track.p_enu_camera_m[k], int(k),
-                                float(track.exposure_gain[k])) for k in (i, i + 1)]
+        imgs = [
+            renderer.render(
+                track.R_enu_camera[k], track.p_enu_camera_m[k], int(k), float(track.exposure_gain[k])
+            )
+            for k in (i, i + 1)
+        ]
         corners = cv2.goodFeaturesToTrack(imgs[0], maxCorners=2000, qualityLevel=0.01, minDistance=7)
         assert corners is not None and len(corners) >= 300
         lk = {"winSize": (21, 21), "maxLevel": 3}
@@ -62,8 +66,15 @@ def test_frames_are_trackable_and_match_the_truth_poses(drive_and_renderer):
         back, st2, _ = cv2.calcOpticalFlowPyrLK(imgs[1], imgs[0], fwd, None, **lk)
         ok = (st1[:, 0] == 1) & (st2[:, 0] == 1) & (np.linalg.norm(back - corners, axis=2)[:, 0] < 1.0)
         assert ok.mean() >= 0.8
-        d = _epipolar_px(K, track.R_enu_camera[i], track.p_enu_camera_m[i], track.R_enu_camera[i + 1],
-                         track.p_enu_camera_m[i + 1], corners[ok, 0], fwd[ok, 0])
+        d = _epipolar_px(
+            K,
+            track.R_enu_camera[i],
+            track.p_enu_camera_m[i],
+            track.R_enu_camera[i + 1],
+            track.p_enu_camera_m[i + 1],
+            corners[ok, 0],
+            fwd[ok, 0],
+        )
         assert np.median(d) < 0.5
 
 

@@ -35,8 +35,9 @@ def _truth_columns(drive_dir: Path, prn: np.ndarray) -> dict[str, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def small_drive(tmp_path_factory) -> Path:
-    return simulate("shinjuku", tmp_path_factory.mktemp("sim") / "drive", seed=1, length_m=130.0,
-                    camera_scale=0.05)
+    return simulate(
+        "shinjuku", tmp_path_factory.mktemp("sim") / "drive", seed=1, length_m=130.0, camera_scale=0.05
+    )
 
 
 def test_generated_drive_loads(small_drive):
@@ -123,8 +124,12 @@ def test_nlos_paths_are_the_mirrored_satellite():
     # The range rate is the time derivative of the path length (the mirrored satellite's range on NLOS
     # paths), wherever the same path (class and reflector) persists over three epochs.
     rate_num = (tr.range_m[2:] - tr.range_m[:-2]) / (2 * 0.05)
-    same = ((tr.path_class[2:] == tr.path_class[1:-1]) & (tr.path_class[:-2] == tr.path_class[1:-1])
-            & (tr.reflector[2:] == tr.reflector[1:-1]) & (tr.reflector[:-2] == tr.reflector[1:-1]))
+    same = (
+        (tr.path_class[2:] == tr.path_class[1:-1])
+        & (tr.path_class[:-2] == tr.path_class[1:-1])
+        & (tr.reflector[2:] == tr.reflector[1:-1])
+        & (tr.reflector[:-2] == tr.reflector[1:-1])
+    )
     for cls in (PATH_LOS, PATH_NLOS):
         sel = same & (tr.path_class[1:-1] == cls)
         assert sel.sum() > 100

@@ -25,8 +25,11 @@ def _box(x0, y0, x1, y1, h) -> tuple[np.ndarray, float]:
 
 
 def _buildings(*boxes) -> Buildings:
-    return Buildings(np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes], dtype=float),
-                     np.arange(len(boxes), dtype=np.int64))
+    return Buildings(
+        np.array([b[0] for b in boxes]),
+        np.array([b[1] for b in boxes], dtype=float),
+        np.arange(len(boxes), dtype=np.int64),
+    )
 
 
 def _unit(az_deg, el_deg) -> np.ndarray:
@@ -46,19 +49,35 @@ def test_segments_blocked_matches_brute_force():
     start = np.column_stack([rng.uniform(-100, 100, (200, 2)), rng.uniform(0.5, 3, 200)])
     inside = np.zeros(200, dtype=bool)
     for fp, _ in boxes:
-        inside |= ((start[:, 0] > fp[0, 0]) & (start[:, 0] < fp[1, 0]) & (start[:, 1] > fp[0, 1])
-                   & (start[:, 1] < fp[2, 1]))
+        inside |= (
+            (start[:, 0] > fp[0, 0])
+            & (start[:, 0] < fp[1, 0])
+            & (start[:, 1] > fp[0, 1])
+            & (start[:, 1] < fp[2, 1])
+        )
     start = start[~inside]
-    d = np.array([_unit(a, e) for a, e in zip(rng.uniform(0, 360, start.shape[0]),
-                                               rng.uniform(5, 80, start.shape[0]), strict=True)])
+    d = np.array(
+        [
+            _unit(a, e)
+            for a, e in zip(
+                rng.uniform(0, 360, start.shape[0]), rng.uniform(5, 80, start.shape[0]), strict=True
+            )
+        ]
+    )
     got = segments_blocked(start, d, np.full(start.shape[0], np.inf), walls, np.arange(len(walls)))
     # Independent test: march along each ray and check whether a point falls inside a prism.
     t = np.linspace(0.0, 400.0, 8001)
     expect = np.zeros(start.shape[0], dtype=bool)
     for fp, h in boxes:
         q = start[:, None, :] + t[None, :, None] * d[:, None, :]
-        expect |= np.any((q[..., 0] > fp[0, 0]) & (q[..., 0] < fp[1, 0]) & (q[..., 1] > fp[0, 1])
-                         & (q[..., 1] < fp[2, 1]) & (q[..., 2] < h), axis=1)
+        expect |= np.any(
+            (q[..., 0] > fp[0, 0])
+            & (q[..., 0] < fp[1, 0])
+            & (q[..., 1] > fp[0, 1])
+            & (q[..., 1] < fp[2, 1])
+            & (q[..., 2] < h),
+            axis=1,
+        )
     assert got.sum() > 20 and (~got).sum() > 20
     assert np.array_equal(got, expect)
 
@@ -69,10 +88,16 @@ def test_canyon_classes_and_reflection_geometry():
     south = _box(-200.0, -35.0, 200.0, -5.0, 10.0)
     walls = facades(_buildings(north, south))
     antenna = np.array([[0.0, 0.0, 1.5]])
-    dirs = np.array([[_unit(90.0, 20.0),      # along the street: LOS
-                      _unit(180.0, 30.0),     # south, low: blocked by the south wall, reflected off the north
-                      _unit(0.0, 30.0),       # north, low: blocked by the tall north wall, no reflector
-                      _unit(180.0, 75.0)]])   # high: LOS over the south wall
+    dirs = np.array(
+        [
+            [
+                _unit(90.0, 20.0),  # along the street: LOS
+                _unit(180.0, 30.0),  # south, low: blocked by the south wall, reflected off the north
+                _unit(0.0, 30.0),  # north, low: blocked by the tall north wall, no reflector
+                _unit(180.0, 75.0),
+            ]
+        ]
+    )  # high: LOS over the south wall
     paths = trace_paths(antenna, dirs, np.ones((1, 4), dtype=bool), walls)
     assert paths.path_class[0].tolist() == [PATH_LOS, PATH_NLOS, PATH_BLOCKED, PATH_LOS]
     f = paths.reflector[0, 1]
@@ -87,13 +112,20 @@ def test_mirrored_satellite_range_rate_by_hand():
     f = int(np.flatnonzero(np.isclose(walls.normal_enu[:, 1], -1.0))[0])
     antenna_enu = np.array([3.0, 1.0, 1.5])
     v_rx_enu = np.array([8.0, 1.0, 0.0])
-    sat_enu = np.array([2.0e6, -1.5e7, 1.2e7])   # south, up: the reflection off the wall reaches the antenna
+    sat_enu = np.array([2.0e6, -1.5e7, 1.2e7])  # south, up: the reflection off the wall reaches the antenna
     v_sat_enu = np.array([1500.0, 2500.0, -900.0])
     R = R_ecef_enu(ORIGIN.lat_deg, ORIGIN.lon_deg)
     rx_ecef = enu_to_ecef(antenna_enu, ORIGIN)
     sat_ecef = enu_to_ecef(sat_enu, ORIGIN)
-    pos, vel = mirrored_satellites(sat_ecef[None, None], (R @ v_sat_enu)[None, None], np.array([[f]]), walls,
-                                   rx_ecef[None], antenna_enu[None], R)
+    pos, vel = mirrored_satellites(
+        sat_ecef[None, None],
+        (R @ v_sat_enu)[None, None],
+        np.array([[f]]),
+        walls,
+        rx_ecef[None],
+        antenna_enu[None],
+        R,
+    )
     rng_m, rate = path_range_rate(pos, vel, rx_ecef[None, None], (R @ v_rx_enu)[None, None])
     # By hand, in ENU: mirror in y = 10 flips the north coordinate about 10 and the north velocity.
     sat_m = np.array([sat_enu[0], 20.0 - sat_enu[1], sat_enu[2]])
@@ -138,7 +170,7 @@ def test_clock_bias_integrates_drift():
     # The drift wanders over minutes (c x drift, m/s) but is close to linear over a 2 s window.
     drift_mps = 299_792_458.0 * clk.drift
     assert 0.05 < np.ptp(drift_mps) < 5.0
-    window = drift_mps[:40 * (drift_mps.size // 40)].reshape(-1, 40)
+    window = drift_mps[: 40 * (drift_mps.size // 40)].reshape(-1, 40)
     tw = np.arange(40) * 0.05
     resid = [w - np.polyval(np.polyfit(tw, w, 1), tw) for w in window]
     assert np.sqrt(np.mean(np.square(resid))) < 0.005

@@ -11,8 +11,12 @@ from dr_fg.sim import textures
 from dr_fg.sim.render import Renderer, render_frame
 from dr_fg.sim.world import Buildings, Road, World, facades, lay_buildings_along
 
-CANYON = dict(height_range_m=(20.0, 150.0), block_length_range_m=(20.0, 60.0), depth_range_m=(15.0, 30.0),
-              gap_range_m=(5.0, 15.0))
+CANYON = dict(
+    height_range_m=(20.0, 150.0),
+    block_length_range_m=(20.0, 60.0),
+    depth_range_m=(15.0, 30.0),
+    gap_range_m=(5.0, 15.0),
+)
 
 
 def intrinsics(width: int, height: int, hfov_deg: float = 50.0) -> np.ndarray:
@@ -73,6 +77,7 @@ def ray_hits_building(world: World, R, p, K, uv: np.ndarray) -> np.ndarray:
 
 # ---- geometry ----------------------------------------------------------------------------------
 
+
 def test_a_facade_corner_projects_where_K_R_t_puts_it():
     world = one_building_world([[30.0, -10.0], [40.0, -10.0], [40.0, 10.0], [30.0, 10.0]], 8.0)
     W, H = 640, 480
@@ -92,11 +97,14 @@ def test_a_facade_corner_projects_where_K_R_t_puts_it():
     assert not changed[iv - 8 : iv + 8, iu - 8 : iu - 2].any()
 
 
-@pytest.mark.parametrize(("pose", "size"), [
-    ((0.0, 2.0, 0.0, 1.3, 0.0), (640, 480)),          # the front wall of a building ahead
-    ((25.0, -2.0, 0.15, 1.3, 0.1), (640, 480)),       # beside a long wall that extends behind the camera
-    ((10.0, -3.0, 0.6, 1.6, -0.05), (320, 240)),      # oblique view of two walls and the corner between
-])
+@pytest.mark.parametrize(
+    ("pose", "size"),
+    [
+        ((0.0, 2.0, 0.0, 1.3, 0.0), (640, 480)),  # the front wall of a building ahead
+        ((25.0, -2.0, 0.15, 1.3, 0.1), (640, 480)),  # beside a long wall that extends behind the camera
+        ((10.0, -3.0, 0.6, 1.6, -0.05), (320, 240)),  # oblique view of two walls and the corner between
+    ],
+)
 def test_drawn_region_matches_an_independent_ray_cast(pose, size):
     world = one_building_world([[20.0, 8.0], [60.0, 8.0], [60.0, 30.0], [20.0, 30.0]], 40.0)
     W, H = size
@@ -111,7 +119,7 @@ def test_drawn_region_matches_an_independent_ray_cast(pose, size):
     # walls are seen from: pixels within 4 pixels of a silhouette may go either way.
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
     m = hit.astype(np.uint8)
-    edge = (cv2.dilate(m, disk) != cv2.erode(m, disk))
+    edge = cv2.dilate(m, disk) != cv2.erode(m, disk)
     inside, outside = hit & ~edge, ~hit & ~edge
     assert inside.sum() > 2000
     changed = img != bg
@@ -133,8 +141,9 @@ def test_sub_pixel_motion_is_rendered_faithfully(dist_m, shift_px):
     b = r.render(R, p + [0.0, shift_px * dist_m / K[0, 0], 0.0], 0).astype(np.float32)
     crop = (slice(140, 340), slice(220, 420))
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 200, 1e-6)
-    _, warp = cv2.findTransformECC(a[crop], b[crop], np.eye(2, 3, dtype=np.float32), cv2.MOTION_TRANSLATION,
-                                   criteria, None, 1)
+    _, warp = cv2.findTransformECC(
+        a[crop], b[crop], np.eye(2, 3, dtype=np.float32), cv2.MOTION_TRANSLATION, criteria, None, 1
+    )
     assert warp[0, 2] == pytest.approx(shift_px, abs=0.05)
     assert warp[1, 2] == pytest.approx(0.0, abs=0.02)
 
@@ -150,15 +159,22 @@ def test_content_sky_facade_and_road():
     top = np.array([W / 2, 2.0])
     xc = top[1] - K[1, 2]
     sin_el = -xc / np.hypot(K[1, 1], xc)
-    assert img[0:4, 300:340].mean() == pytest.approx(textures.SKY_HORIZON + (
-        textures.SKY_ZENITH - textures.SKY_HORIZON) * sin_el**0.6, abs=2.0)
+    assert img[0:4, 300:340].mean() == pytest.approx(
+        textures.SKY_HORIZON + (textures.SKY_ZENITH - textures.SKY_HORIZON) * sin_el**0.6, abs=2.0
+    )
     # The west wall, seen head on at 40 m (about 1 texel per pixel): its mean is its texture's mean.
     f = facades(world.buildings)
     k = int(np.flatnonzero(f.normal_enu[:, 0] < -0.9)[0])
     tex = textures.facade_texture(
-        f.width_m[k], f.height_m[k], f.normal_enu[k], building_seed=12345, wall=k, world_seed=5,
+        f.width_m[k],
+        f.height_m[k],
+        f.normal_enu[k],
+        building_seed=12345,
+        wall=k,
+        world_seed=5,
         shape=(round(f.height_m[k] * 16 / 8) * 8, round(f.width_m[k] * 16 / 8) * 8),
-        grain=textures.grain_tile(5))
+        grain=textures.grain_tile(5),
+    )
     corners = f.corners_enu_m[k]
     xc = (corners - p) @ R
     uv = (xc @ K.T)[:, :2] / xc[:, 2:]
@@ -172,6 +188,7 @@ def test_content_sky_facade_and_road():
 
 
 # ---- trackable by OpenCV --------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize(("W", "H"), [(640, 480), (1280, 960)])
 def test_klt_tracks_most_corners_between_consecutive_frames(street_world, W, H):
@@ -199,6 +216,7 @@ def test_klt_tracks_most_corners_between_consecutive_frames(street_world, W, H):
 
 
 # ---- sensor model ----------------------------------------------------------------------------------
+
 
 def test_output_is_deterministic_and_seeded(street_world):
     W, H = 320, 240

@@ -75,7 +75,7 @@ def test_motion_is_consistent_and_realistic(route_and_motion):
     # Starts and ends at rest, and stops at a light somewhere in between for several seconds.
     assert speed[0] == 0.0 and speed[-1] < 1e-6
     moving = np.flatnonzero(speed > 1.0)
-    between = speed[moving[0]:moving[-1]] < 1e-3
+    between = speed[moving[0] : moving[-1]] < 1e-3
     assert _longest_run(between) * dt > 5.0
     # The gyro (body z rate) and d yaw/dt differ only through the small roll and pitch.
     assert np.max(np.abs(m.gyro_z_radps - m.yaw_rate_radps)) < 2e-3
@@ -91,8 +91,9 @@ def test_follow_trajectory_of_a_circle():
     yaw = omega * t + np.pi / 2
     m = follow_trajectory(t, p, wrap_angle(yaw), np.zeros_like(t), np.zeros_like(t), smoothing_samples=0.0)
     tt = m.t_s
-    v_true = np.column_stack([-radius * omega * np.sin(omega * tt), radius * omega * np.cos(omega * tt),
-                              0.05 * np.cos(0.1 * tt)])
+    v_true = np.column_stack(
+        [-radius * omega * np.sin(omega * tt), radius * omega * np.cos(omega * tt), 0.05 * np.cos(0.1 * tt)]
+    )
     inner = (tt > 1.0) & (tt < tt[-1] - 1.0)
     assert np.max(np.abs(m.v_enu_mps - v_true)[inner]) < 2e-3
     assert np.max(np.abs(m.yaw_rate_radps - omega)[inner]) < 1e-4

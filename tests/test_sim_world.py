@@ -11,8 +11,12 @@ from matplotlib.path import Path as MplPath
 from dr_fg.errors import DataError
 from dr_fg.sim.world import Buildings, Road, World, facades, lay_buildings_along, roof_polygons
 
-CANYON = dict(height_range_m=(20.0, 150.0), block_length_range_m=(20.0, 60.0), depth_range_m=(15.0, 30.0),
-              gap_range_m=(5.0, 15.0))
+CANYON = dict(
+    height_range_m=(20.0, 150.0),
+    block_length_range_m=(20.0, 60.0),
+    depth_range_m=(15.0, 30.0),
+    gap_range_m=(5.0, 15.0),
+)
 
 
 def box(x0, y0, x1, y1, h=10.0) -> Buildings:
@@ -21,6 +25,7 @@ def box(x0, y0, x1, y1, h=10.0) -> Buildings:
 
 
 # ---- independent geometry used as the oracle -------------------------------------------------------
+
 
 def dense_route(c: np.ndarray, width_m, step_m: float = 0.25):
     """Route points every ``step_m`` and the half carriageway width there."""
@@ -53,6 +58,7 @@ def assert_clear_of_road(b: Buildings, c: np.ndarray, width_m) -> None:
 def segments_cross(a0, a1, b0, b1) -> bool:
     def orient(p, q, r):
         return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
     o1, o2, o3, o4 = orient(a0, a1, b0), orient(a0, a1, b1), orient(b0, b1, a0), orient(b0, b1, a1)
     return o1 * o2 < -1e-9 and o3 * o4 < -1e-9
 
@@ -70,8 +76,9 @@ def assert_no_overlap(b: Buildings) -> None:
                 assert not MplPath(q).contains_points(p, radius=-0.01).any(), f"buildings {i}, {j} overlap"
             for a in range(4):
                 for c in range(4):
-                    assert not segments_cross(fp[i][a], fp[i][(a + 1) % 4], fp[j][c], fp[j][(c + 1) % 4]), \
+                    assert not segments_cross(fp[i][a], fp[i][(a + 1) % 4], fp[j][c], fp[j][(c + 1) % 4]), (
                         f"walls of buildings {i} and {j} cross"
+                    )
 
 
 def assert_rectangles_in_ranges(b: Buildings) -> None:
@@ -89,6 +96,7 @@ def assert_rectangles_in_ranges(b: Buildings) -> None:
 
 
 # ---- containers --------------------------------------------------------------------------------
+
 
 def test_facades_of_a_box_face_outwards_left_to_right():
     f = facades(box(0.0, 0.0, 4.0, 2.0, h=12.0))
@@ -163,6 +171,7 @@ def test_road_and_world_check():
 
 # ---- procedural layout ---------------------------------------------------------------------------
 
+
 def test_straight_street_is_lined_on_both_sides_and_clear():
     c = np.array([[0.0, 0.0], [500.0, 0.0]])
     b = lay_buildings_along(c, street_width_m=14.0, rng=np.random.default_rng(0), **CANYON)
@@ -209,8 +218,9 @@ def test_layout_is_a_function_of_the_seed():
 
 
 def test_nagoya_reference_path_is_lined_and_clear():
-    ref = np.genfromtxt(shared_path("trajectories", "nagoya_taroz", "reference.csv"), delimiter=",",
-                        skip_header=1)
+    ref = np.genfromtxt(
+        shared_path("trajectories", "nagoya_taroz", "reference.csv"), delimiter=",", skip_header=1
+    )
     e, n, _ = pymap3d.geodetic2enu(ref[:, 2], ref[:, 3], ref[:, 4], ref[0, 2], ref[0, 3], ref[0, 4])
     c = np.column_stack([e, n])
     b = lay_buildings_along(c, street_width_m=12.0, rng=np.random.default_rng(2), **CANYON)
@@ -224,8 +234,9 @@ def test_nagoya_reference_path_is_lined_and_clear():
 def test_layout_rejects_bad_arguments():
     c = np.array([[0.0, 0.0], [100.0, 0.0]])
     with pytest.raises(DataError, match="height_range_m"):
-        lay_buildings_along(c, street_width_m=10.0, rng=np.random.default_rng(0),
-                            **{**CANYON, "height_range_m": (50.0, 20.0)})
+        lay_buildings_along(
+            c, street_width_m=10.0, rng=np.random.default_rng(0), **{**CANYON, "height_range_m": (50.0, 20.0)}
+        )
     with pytest.raises(DataError, match="centreline"):
         lay_buildings_along(c[:1], street_width_m=10.0, rng=np.random.default_rng(0), **CANYON)
     with pytest.raises(DataError, match="non-positive width"):
@@ -252,8 +263,9 @@ def test_streets_continue_through_a_corner_and_past_the_ends():
         side = np.sign(lateral)
         mine = region(e, n) & (np.abs(lateral) < 45.0)
         assert (side[mine] > 0).any() and (side[mine] < 0).any()
-    plain = lay_buildings_along(c, street_width_m=12.0, rng=np.random.default_rng(8), cross_street_m=0.0,
-                                **CANYON)
+    plain = lay_buildings_along(
+        c, street_width_m=12.0, rng=np.random.default_rng(8), cross_street_m=0.0, **CANYON
+    )
     e, n = plain.footprint_enu_m.mean(axis=1).T
     assert not np.any((e > 240.0) & (np.abs(n) < 45.0))
     assert not np.any(e < -10.0)

@@ -161,8 +161,11 @@ def test_the_crab_angle_is_the_travel_direction_against_the_attitude():
     assert crab_angle_rad(crabbing(on_path, np.radians(2.0))) == pytest.approx(np.radians(-2.0), abs=3e-4)
     # noisy positions (5 cm per pose, a VO's frame-to-frame scatter) leave the median within 0.1 deg
     rng = np.random.default_rng(8)
-    noisy = Trajectory(on_path.t_s, on_path.p_enu_m + rng.normal(0.0, 0.05, on_path.p_enu_m.shape),
-                       crabbing(on_path, np.radians(2.0)).R_enu_body)
+    noisy = Trajectory(
+        on_path.t_s,
+        on_path.p_enu_m + rng.normal(0.0, 0.05, on_path.p_enu_m.shape),
+        crabbing(on_path, np.radians(2.0)).R_enu_body,
+    )
     assert np.degrees(crab_angle_rad(noisy)) == pytest.approx(-2.0, abs=0.1)
     # too little qualifying travel (a crawl at 1 m/s): no estimate, nothing removed
     crawl = np.c_[np.arange(100.0), np.zeros((100, 2))]

@@ -28,8 +28,9 @@ def geodetic_lat_lon(p_ecef_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x, y, z = p[..., 0], p[..., 1], p[..., 2]
     rho = np.hypot(x, y)
     theta = np.arctan2(z * _WGS84_A_M, rho * _WGS84_B_M)
-    lat = np.arctan2(z + _WGS84_EP2 * _WGS84_B_M * np.sin(theta) ** 3,
-                     rho - _WGS84_E2 * _WGS84_A_M * np.cos(theta) ** 3)
+    lat = np.arctan2(
+        z + _WGS84_EP2 * _WGS84_B_M * np.sin(theta) ** 3, rho - _WGS84_E2 * _WGS84_A_M * np.cos(theta) ** 3
+    )
     return lat, np.arctan2(y, x)
 
 

@@ -100,11 +100,17 @@ def first_fix(obs: GnssObservations, eph: Ephemerides) -> np.ndarray:
     """
     for start in range(0, obs.n_epochs, _FIRST_FIX_BLOCK):
         block = slice(start, start + _FIRST_FIX_BLOCK)
-        part = dataclasses.replace(obs, t_gps_s=obs.t_gps_s[block], pseudorange_m=obs.pseudorange_m[block],
-                                   doppler_hz=obs.doppler_hz[block], cn0_dbhz=obs.cn0_dbhz[block])
+        part = dataclasses.replace(
+            obs,
+            t_gps_s=obs.t_gps_s[block],
+            pseudorange_m=obs.pseudorange_m[block],
+            doppler_hz=obs.doppler_hz[block],
+            cn0_dbhz=obs.cn0_dbhz[block],
+        )
         pos, _, valid = single_point_positions(part, eph)
         good = np.flatnonzero(valid)
         if good.size:
             return pos[good[0]]
-    raise DataError("no epoch has a position fix (>= 4 GPS satellites with pseudorange and ephemeris)",
-                    obs.source)
+    raise DataError(
+        "no epoch has a position fix (>= 4 GPS satellites with pseudorange and ephemeris)", obs.source
+    )

@@ -244,8 +244,9 @@ def doppler_velocity(
     thresholds = _chi2_thresholds(config.false_alarm_probability, max(obs.prn.size, 1))
     todo = np.arange(n_ep)
     while todo.size:
-        x[todo], P[todo], r[todo], ok[todo] = _solve(H[todo], y[todo], var[todo], used[todo],
-                                                     config.max_condition)
+        x[todo], P[todo], r[todo], ok[todo] = _solve(
+            H[todo], y[todo], var[todo], used[todo], config.max_condition
+        )
         u_t = used[todo]
         n = u_t.sum(axis=1)
         dof = n - _N_UNKNOWNS

@@ -109,8 +109,10 @@ class Landmarks:
         configured rotation and lever-arm sigmas (isotropic, so the frame of Pose3's tangent does not
         matter)."""
         cfg = self.config
-        sigmas = np.r_[np.full(3, np.radians(cfg.extrinsic_rotation_sigma_deg)),
-                       np.full(3, cfg.extrinsic_translation_sigma_m)]
+        sigmas = np.r_[
+            np.full(3, np.radians(cfg.extrinsic_rotation_sigma_deg)),
+            np.full(3, cfg.extrinsic_translation_sigma_m),
+        ]
         noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
         return self._body_P_camera, gtsam.PriorFactorPose3(EXTRINSIC, self._body_P_camera, noise)
 

@@ -19,13 +19,33 @@ from dr_fg.io.rinex_obs import read_rinex_bytes
 # Broadcast orbit values in record order (4 per line after the epoch line's 3 clock terms),
 # IS-GPS-200 / RINEX naming. None marks a value that is not kept.
 _ORBIT_VALUES = (
-    "af0_s", "af1", "af2_per_s",
-    "iode", "crs_m", "delta_n_radps", "m0_rad",
-    "cuc_rad", "e", "cus_rad", "sqrt_a_sqrtm",
-    "toe_sow", "cic_rad", "omega0_rad", "cis_rad",
-    "i0_rad", "crc_m", "omega_rad", "omega_dot_radps",
-    "idot_radps", None, "week", None,
-    None, "health", "tgd_s", None,
+    "af0_s",
+    "af1",
+    "af2_per_s",
+    "iode",
+    "crs_m",
+    "delta_n_radps",
+    "m0_rad",
+    "cuc_rad",
+    "e",
+    "cus_rad",
+    "sqrt_a_sqrtm",
+    "toe_sow",
+    "cic_rad",
+    "omega0_rad",
+    "cis_rad",
+    "i0_rad",
+    "crc_m",
+    "omega_rad",
+    "omega_dot_radps",
+    "idot_radps",
+    None,
+    "week",
+    None,
+    None,
+    "health",
+    "tgd_s",
+    None,
 )
 _N_ORBIT_LINES = 7  # after the epoch line
 _N_KEPT_LINES = 6  # the seventh (transmission time, fit interval) is not kept
@@ -82,8 +102,9 @@ def _parse_header(lines: list[str], path: Path) -> tuple[float, int]:
     file_type, system = first[20:21], first[40:41]
     if int(version) == 3:
         if file_type != "N" or system not in ("G", "M"):
-            raise DataError(f"not a GPS or mixed navigation file (type {file_type!r}, system {system!r})",
-                            path, row=1)
+            raise DataError(
+                f"not a GPS or mixed navigation file (type {file_type!r}, system {system!r})", path, row=1
+            )
     elif int(version) == 2:
         if file_type != "N":
             raise DataError(f"not a RINEX 2 GPS navigation file (type {file_type!r})", path, row=1)
@@ -121,7 +142,7 @@ def _gps_records(lines: list[str], body: int, version: float, path: Path) -> lis
         if v3 and head[0] != "G":
             continue
         row = i + 1
-        block = lines[i + 1:i + 1 + _N_ORBIT_LINES]
+        block = lines[i + 1 : i + 1 + _N_ORBIT_LINES]
         if len(block) < _N_ORBIT_LINES or any(line[:lead].strip() for line in block):
             raise DataError("GPS record has fewer than 8 lines", path, row=row)
         try:
@@ -133,15 +154,20 @@ def _gps_records(lines: list[str], body: int, version: float, path: Path) -> lis
             else:
                 prn = int(head[0:2])
                 yy = int(head[3:5])
-                cal = [yy + (2000 if yy < 80 else 1900), int(head[6:8]), int(head[9:11]), int(head[12:14]),
-                       int(head[15:17])]
+                cal = [
+                    yy + (2000 if yy < 80 else 1900),
+                    int(head[6:8]),
+                    int(head[9:11]),
+                    int(head[12:14]),
+                    int(head[15:17]),
+                ]
                 sec = float(head[17:22])
                 clock = head[22:79]
         except ValueError as exc:
             raise DataError(f"unreadable record epoch {head[:23]!r}", path, row=row) from exc
-        texts = [clock[k * width:(k + 1) * width] for k in range(3)]
+        texts = [clock[k * width : (k + 1) * width] for k in range(3)]
         for line in block[:_N_KEPT_LINES]:
-            texts.extend(line[lead + k * width:lead + (k + 1) * width] for k in range(4))
+            texts.extend(line[lead + k * width : lead + (k + 1) * width] for k in range(4))
         rec = {"prn": float(prn), "toc_s": float(gps_seconds(*cal, sec))}
         for k, (name, text) in enumerate(zip(_ORBIT_VALUES, texts, strict=True)):
             if name is None:

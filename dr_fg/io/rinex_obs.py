@@ -26,8 +26,18 @@ _CACHE_TAG = "rinex-obs-gps-l1/1"
 
 # RINEX 3 MARKER TYPE values of a platform that moves (RINEX 3.04 table 5).
 MOVING_MARKER_TYPES = frozenset(
-    {"SPACEBORNE", "GROUND_CRAFT", "WATER_CRAFT", "AIRBORNE", "FLOATING_BUOY", "FLOATING_ICE", "GLACIER",
-     "BALLISTIC", "ANIMAL", "HUMAN"}
+    {
+        "SPACEBORNE",
+        "GROUND_CRAFT",
+        "WATER_CRAFT",
+        "AIRBORNE",
+        "FLOATING_BUOY",
+        "FLOATING_ICE",
+        "GLACIER",
+        "BALLISTIC",
+        "ANIMAL",
+        "HUMAN",
+    }
 )
 
 # Observation codes kept, per RINEX major version: (pseudorange, Doppler, C/N0).
@@ -192,8 +202,9 @@ def _parse(data: bytes, path: Path) -> dict[str, np.ndarray]:
         what = "Doppler" if codes[1] in missing else "pseudorange"
         raise DataError(f"no GPS L1 {what} ({', '.join(missing)}) among the observation types", path)
     if major == 3:
-        t, prn, values = _parse_body_v3(data, header, [types.index(c) if c in types else -1 for c in codes],
-                                        path)
+        t, prn, values = _parse_body_v3(
+            data, header, [types.index(c) if c in types else -1 for c in codes], path
+        )
     else:
         t, prn, values = _parse_with_georinex(data, codes, path)
     approx = header.approx_position_ecef_m
@@ -232,7 +243,7 @@ class _Lines:
         return self.first_row + int(line)
 
     def text(self, line: int) -> str:
-        return bytes(self.buf[self.starts[line]:self.ends[line]]).decode("ascii", errors="replace")
+        return bytes(self.buf[self.starts[line] : self.ends[line]]).decode("ascii", errors="replace")
 
     def chars(self, lines: np.ndarray, col: int, width: int) -> np.ndarray:
         """(N, width) uint8 characters at columns ``col .. col+width-1`` of ``lines``, blank-padded."""
@@ -257,8 +268,9 @@ class _Lines:
                     dtype(f)
                 except ValueError:
                     line = int(lines[i])
-                    raise DataError(f"unreadable {what} {f.decode(errors='replace')!r}", path,
-                                    row=self.row(line)) from None
+                    raise DataError(
+                        f"unreadable {what} {f.decode(errors='replace')!r}", path, row=self.row(line)
+                    ) from None
             raise
         return out
 
@@ -272,8 +284,9 @@ def _parse_body_v3(data: bytes, header: ObsHeader, cols: list[int], path: Path):
     first_char = np.where(body.ends > body.starts, body.buf[np.minimum(body.starts, body.buf.size - 1)], 32)
     ep = np.flatnonzero(first_char == ord(">"))
     if ep.size == 0 or ep[0] != 0:
-        raise DataError(f"expected an epoch record starting with '>', got {body.text(0)!r}", path,
-                        row=body.row(0))
+        raise DataError(
+            f"expected an epoch record starting with '>', got {body.text(0)!r}", path, row=body.row(0)
+        )
     flag = body.numbers(ep, 31, 1, int, path, "epoch flag")
     count = body.numbers(ep, 32, 3, int, path, "number of satellites / records")
     bad = np.flatnonzero((flag < 0) | (flag > 6))
@@ -286,15 +299,25 @@ def _parse_body_v3(data: bytes, header: ObsHeader, cols: list[int], path: Path):
         i = int(bad[0])
         raise DataError(
             f"epoch record {body.text(int(ep[i])).strip()!r} announces {count[i]} records but {follows[i]} "
-            "lines follow", path, row=body.row(int(ep[i])), epoch=i,
+            "lines follow",
+            path,
+            row=body.row(int(ep[i])),
+            epoch=i,
         )
     _reject_obs_type_changes(body, ep, flag, count, path)
 
     data_ep = np.flatnonzero(flag <= 1)  # 0 = OK, 1 = power failure before this epoch (data valid)
     ep_lines = ep[data_ep]
-    fields = [body.numbers(ep_lines, c, w, int, path, name)
-              for c, w, name in ((2, 4, "year"), (7, 2, "month"), (10, 2, "day"), (13, 2, "hour"),
-                                 (16, 2, "minute"))]
+    fields = [
+        body.numbers(ep_lines, c, w, int, path, name)
+        for c, w, name in (
+            (2, 4, "year"),
+            (7, 2, "month"),
+            (10, 2, "day"),
+            (13, 2, "hour"),
+            (16, 2, "minute"),
+        )
+    ]
     sec = body.numbers(ep_lines, 18, 11, float, path, "epoch seconds")
     if np.isnan(sec).any():
         line = int(ep_lines[np.flatnonzero(np.isnan(sec))[0]])
@@ -310,7 +333,8 @@ def _parse_body_v3(data: bytes, header: ObsHeader, cols: list[int], path: Path):
     g_lines, g_epoch = rec_lines[is_gps], rec_epoch[is_gps]
     prn_all = body.numbers(g_lines, 1, 2, int, path, "GPS satellite number")
     values = [
-        np.full(g_lines.size, np.nan) if c < 0
+        np.full(g_lines.size, np.nan)
+        if c < 0
         else body.numbers(g_lines, 3 + _FIELD_WIDTH * c, _VALUE_WIDTH, float, path, code)
         for c, code in zip(cols, ("C1C", "D1C", "S1C"), strict=True)
     ]
@@ -323,8 +347,9 @@ def _parse_body_v3(data: bytes, header: ObsHeader, cols: list[int], path: Path):
     repeated = order[1:][cell[order][1:] == cell[order][:-1]]
     if repeated.size:
         i = int(repeated[0])
-        raise DataError(f"satellite G{prn_all[i]:02d} appears twice in one epoch", path,
-                        row=body.row(int(g_lines[i])))
+        raise DataError(
+            f"satellite G{prn_all[i]:02d} appears twice in one epoch", path, row=body.row(int(g_lines[i]))
+        )
     dense = []
     for v in values:
         grid = np.full((data_ep.size, prn.size), np.nan)
@@ -339,8 +364,9 @@ def _reject_obs_type_changes(body: _Lines, ep: np.ndarray, flag: np.ndarray, cou
     for i in np.flatnonzero((flag >= 2) & (flag <= 5)):
         for line in range(int(ep[i]) + 1, int(ep[i]) + 1 + int(count[i])):
             if "SYS / # / OBS TYPES" in body.text(line):
-                raise DataError("observation types change inside the file (not supported)", path,
-                                row=body.row(line))
+                raise DataError(
+                    "observation types change inside the file (not supported)", path, row=body.row(line)
+                )
 
 
 def _parse_with_georinex(data: bytes, codes: tuple[str, ...], path: Path):

@@ -76,8 +76,10 @@ def write_obs(
     obs.check()
     if moving and approx_position_ecef_m is not None:
         raise ConfigError("a moving receiver has no APPROX POSITION XYZ; pass approx_position_ecef_m=None")
-    approx = None if moving else (
-        approx_position_ecef_m if approx_position_ecef_m is not None else obs.approx_position_ecef_m
+    approx = (
+        None
+        if moving
+        else (approx_position_ecef_m if approx_position_ecef_m is not None else obs.approx_position_ecef_m)
     )
     if not moving and approx is None:
         raise ConfigError("a static receiver needs approx_position_ecef_m (or obs.approx_position_ecef_m)")
@@ -85,8 +87,11 @@ def write_obs(
     too_big = np.abs(np.nan_to_num(values)) >= _F14_LIMIT
     if too_big.any():
         e, s, k = np.argwhere(too_big)[0]
-        raise DataError(f"{_OBS_TYPES[k]} of G{obs.prn[s]:02d} = {values[e, s, k]!r} does not fit F14.3",
-                        path, epoch=float(obs.t_gps_s[e]))
+        raise DataError(
+            f"{_OBS_TYPES[k]} of G{obs.prn[s]:02d} = {values[e, s, k]!r} does not fit F14.3",
+            path,
+            epoch=float(obs.t_gps_s[e]),
+        )
 
     y, mo, d, h, mi, sec = calendar(obs.t_gps_s)
     lines = [
@@ -105,8 +110,9 @@ def write_obs(
         _header_line(f"{0.0:14.4f}{0.0:14.4f}{0.0:14.4f}", "ANTENNA: DELTA H/E/N"),
         _header_line(f"G{len(_OBS_TYPES):5d} " + " ".join(_OBS_TYPES), "SYS / # / OBS TYPES"),
         _header_line("DBHZ", "SIGNAL STRENGTH UNIT"),
-        _header_line(f"{y[0]:6d}{mo[0]:6d}{d[0]:6d}{h[0]:6d}{mi[0]:6d}{sec[0]:13.7f}     GPS",
-                     "TIME OF FIRST OBS"),
+        _header_line(
+            f"{y[0]:6d}{mo[0]:6d}{d[0]:6d}{h[0]:6d}{mi[0]:6d}{sec[0]:13.7f}     GPS", "TIME OF FIRST OBS"
+        ),
         _header_line("", "END OF HEADER"),
     ]
     present = np.isfinite(values)
@@ -146,8 +152,9 @@ def write_nav(path: str | Path, eph: Ephemerides, *, created: datetime | None = 
     fractional = np.flatnonzero(sec != np.round(sec))
     if fractional.size:
         i = int(fractional[0])
-        raise DataError(f"record {i} (G{eph.prn[i]:02d}): toc is not a whole second", path,
-                        epoch=float(eph.toc_s[i]))
+        raise DataError(
+            f"record {i} (G{eph.prn[i]:02d}): toc is not a whole second", path, epoch=float(eph.toc_s[i])
+        )
     week, toe_sow = week_and_seconds(eph.toe_s)
     lines = [
         _header_line(f"{3.04:9.2f}{'':11}{'N: GNSS NAV DATA':<20}{'G: GPS':<20}", "RINEX VERSION / TYPE"),
@@ -155,9 +162,11 @@ def write_nav(path: str | Path, eph: Ephemerides, *, created: datetime | None = 
         _header_line("", "END OF HEADER"),
     ]
     for i in range(eph.n_records):
-        lines.append(f"G{eph.prn[i]:02d} {y[i]:4d} {mo[i]:02d} {d[i]:02d} {h[i]:02d} {mi[i]:02d} "
-                     f"{int(round(sec[i])):02d}" + "".join(_d19(v) for v in (eph.af0_s[i], eph.af1[i],
-                                                                            eph.af2_per_s[i])))
+        lines.append(
+            f"G{eph.prn[i]:02d} {y[i]:4d} {mo[i]:02d} {d[i]:02d} {h[i]:02d} {mi[i]:02d} "
+            f"{int(round(sec[i])):02d}"
+            + "".join(_d19(v) for v in (eph.af0_s[i], eph.af1[i], eph.af2_per_s[i]))
+        )
         orbit = (
             (eph.iode[i], eph.crs_m[i], eph.delta_n_radps[i], eph.m0_rad[i]),
             (eph.cuc_rad[i], eph.e[i], eph.cus_rad[i], eph.sqrt_a_sqrtm[i]),

@@ -15,9 +15,19 @@ DEMO_SEED = 0
 DEMO_CAMERA_SCALE = 0.5
 
 
-def simulate(scenario: str, out_dir: str | Path, *, seed: int = 0, length_m: float | None = None,
-             camera_scale: float = 1.0, trajectory: str | Path | None = None, nav: str | Path | None = None,
-             camera: bool = True, camera_focal_error: float = 0.0, gyro_scale_error: float = 0.0) -> Path:
+def simulate(
+    scenario: str,
+    out_dir: str | Path,
+    *,
+    seed: int = 0,
+    length_m: float | None = None,
+    camera_scale: float = 1.0,
+    trajectory: str | Path | None = None,
+    nav: str | Path | None = None,
+    camera: bool = True,
+    camera_focal_error: float = 0.0,
+    gyro_scale_error: float = 0.0,
+) -> Path:
     """Simulate one drive and write it as a ``dr-fg/1`` folder.
 
     Parameters
@@ -60,9 +70,17 @@ def simulate(scenario: str, out_dir: str | Path, *, seed: int = 0, length_m: flo
     from dr_fg.sim.scenarios import scenario as make_scenario
     from dr_fg.sim.writer import write_drive
 
-    sc = make_scenario(scenario, seed=seed, length_m=length_m, camera_scale=camera_scale,
-                       trajectory=trajectory, nav=nav, camera=camera, camera_focal_error=camera_focal_error,
-                       gyro_scale_error=gyro_scale_error)
+    sc = make_scenario(
+        scenario,
+        seed=seed,
+        length_m=length_m,
+        camera_scale=camera_scale,
+        trajectory=trajectory,
+        nav=nav,
+        camera=camera,
+        camera_focal_error=camera_focal_error,
+        gyro_scale_error=gyro_scale_error,
+    )
     return write_drive(out_dir, generate(sc))
 
 
@@ -75,6 +93,7 @@ def demo_drive() -> Path:
     from dr_fg.sim.writer import publish_once, source_fingerprint
 
     name = f"{DEMO_SCENARIO}-{source_fingerprint()[:12]}"
+
     def make(out: Path) -> None:
         simulate(DEMO_SCENARIO, out, seed=DEMO_SEED, camera_scale=DEMO_CAMERA_SCALE)
 

@@ -69,9 +69,16 @@ def calibration(params: CameraParams, scale: float) -> CameraCalibration:
         raise ConfigError(f"camera_scale must be between {32 / BASE_WIDTH:.3f} and 4, got {scale!r}")
     width, height = int(round(BASE_WIDTH * scale)), int(round(BASE_HEIGHT * scale))
     f = 0.5 * width / np.tan(np.radians(0.5 * params.hfov_deg))
-    return CameraCalibration(width=width, height=height, fx=float(f), fy=float(f), cx=0.5 * width,
-                             cy=0.5 * height, distortion=np.zeros(5),
-                             T_body_camera=np.array(params.T_body_camera))
+    return CameraCalibration(
+        width=width,
+        height=height,
+        fx=float(f),
+        fy=float(f),
+        cx=0.5 * width,
+        cy=0.5 * height,
+        distortion=np.zeros(5),
+        T_body_camera=np.array(params.T_body_camera),
+    )
 
 
 def as_calibrated(params: CameraParams, rendered: CameraCalibration) -> CameraCalibration:

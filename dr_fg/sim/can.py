@@ -70,8 +70,9 @@ def can_times(duration_s: float, period_s: float) -> np.ndarray:
     return np.arange(int(np.floor(duration_s / period_s + 1e-9)) + 1) * period_s
 
 
-def simulate_can(t0_gps_s: float, motion: Motion, params: CanParams,
-                 rng: np.random.Generator) -> tuple[CanLog, CanTruth]:
+def simulate_can(
+    t0_gps_s: float, motion: Motion, params: CanParams, rng: np.random.Generator
+) -> tuple[CanLog, CanTruth]:
     """Wheel speed and gyro yaw rate at the CAN period.
 
     Parameters
@@ -104,5 +105,6 @@ def simulate_can(t0_gps_s: float, motion: Motion, params: CanParams,
     gyro_deg = gyro_deg + params.gyro_noise_degps * rng.standard_normal(t.size)
     gyro_deg = np.round(gyro_deg / params.gyro_quantum_degps) * params.gyro_quantum_degps
     log = CanLog(t_s=t0_gps_s + t, wheel_speed_mps=wheel, yaw_rate_radps=np.radians(gyro_deg))
-    return log, CanTruth(wheel_scale=float(scale), gyro_bias_radps=np.radians(bias_deg), speed_mps=speed,
-                         yaw_rate_radps=rate)
+    return log, CanTruth(
+        wheel_scale=float(scale), gyro_bias_radps=np.radians(bias_deg), speed_mps=speed, yaw_rate_radps=rate
+    )

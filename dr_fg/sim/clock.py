@@ -73,8 +73,9 @@ def simulate_clock(t_s: np.ndarray, params: ClockParams, rng: np.random.Generato
     slope0 = rng.normal(0.0, params.slope_sigma)
     drift0 = rng.choice([-1.0, 1.0]) * rng.uniform(*params.drift_magnitude_range)
     bias0 = rng.uniform(*params.initial_bias_range_s)
-    slope = slope0 + np.concatenate([[0.0], np.cumsum(params.slope_random_walk * np.sqrt(dt)
-                                                       * rng.standard_normal(dt.size))])
+    slope = slope0 + np.concatenate(
+        [[0.0], np.cumsum(params.slope_random_walk * np.sqrt(dt) * rng.standard_normal(dt.size))]
+    )
     drift_step = slope[:-1] * dt + params.drift_white_noise * np.sqrt(dt) * rng.standard_normal(dt.size)
     drift = drift0 + np.concatenate([[0.0], np.cumsum(drift_step)])
     bias = bias0 + np.concatenate([[0.0], np.cumsum(0.5 * (drift[1:] + drift[:-1]) * dt)])

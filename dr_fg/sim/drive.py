@@ -94,8 +94,9 @@ def _course(sc: Scenario, rngs: dict) -> tuple[Origin, Motion, np.ndarray, np.nd
     if sc.trajectory_length_m is not None:
         travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1))])
         n = max(int(np.searchsorted(travelled, sc.trajectory_length_m, side="right")), 4)
-    motion = follow_trajectory(traj.t_gps_s[:n], p[:n], traj.yaw_rad[:n], traj.pitch_rad[:n],
-                               traj.roll_rad[:n])
+    motion = follow_trajectory(
+        traj.t_gps_s[:n], p[:n], traj.yaw_rad[:n], traj.pitch_rad[:n], traj.roll_rad[:n]
+    )
     line = _centreline(motion.p_enu_m[:, :2])
     if line.shape[0] < 2:
         raise DataError("the trajectory does not move (no course to lay buildings along)", traj.source)
@@ -113,8 +114,11 @@ def _ephemerides(sc: Scenario, duration_s: float, recorded_t0: float | None) -> 
         lo, hi = toe.min() - 0.5 * RECORD_SPACING_S, toe.max() + 0.5 * RECORD_SPACING_S
         t0 = recorded_t0 if recorded_t0 is not None else np.floor(0.5 * (lo + hi - duration_s) / 60.0) * 60.0
         if t0 < lo or t0 + duration_s > hi:
-            raise DataError(f"the navigation file covers GPS {lo:.0f}-{hi:.0f} s, not the drive's "
-                            f"{t0:.0f}-{t0 + duration_s:.0f} s", sc.nav)
+            raise DataError(
+                f"the navigation file covers GPS {lo:.0f}-{hi:.0f} s, not the drive's "
+                f"{t0:.0f}-{t0 + duration_s:.0f} s",
+                sc.nav,
+            )
         return eph, float(t0)
     if recorded_t0 is None:
         t0 = day_start_gps_s(*NOMINAL_DAY) + sc.start_of_day_s
@@ -141,17 +145,25 @@ def generate(sc: Scenario) -> SimulatedDrive:
     ConfigError, DataError
         Bad parameters, unreadable or unsuitable input files.
     """
-    rngs = {name: np.random.default_rng(s)
-            for name, s in zip(_STREAMS, np.random.SeedSequence(sc.seed).spawn(len(_STREAMS)), strict=True)}
+    rngs = {
+        name: np.random.default_rng(s)
+        for name, s in zip(_STREAMS, np.random.SeedSequence(sc.seed).spawn(len(_STREAMS)), strict=True)
+    }
     origin, motion, line, width, recorded_t0 = _course(sc, rngs)
     if sc.buildings is None:
         buildings = Buildings(np.empty((0, 4, 2)), np.empty(0), np.empty(0, dtype=np.int64))
     else:
         b = sc.buildings
-        buildings = lay_buildings_along(line, street_width_m=width, height_range_m=b.height_range_m,
-                                        block_length_range_m=b.block_length_range_m,
-                                        depth_range_m=b.depth_range_m, gap_range_m=b.gap_range_m,
-                                        rng=rngs["buildings"], sidewalk_m=b.sidewalk_m)
+        buildings = lay_buildings_along(
+            line,
+            street_width_m=width,
+            height_range_m=b.height_range_m,
+            block_length_range_m=b.block_length_range_m,
+            depth_range_m=b.depth_range_m,
+            gap_range_m=b.gap_range_m,
+            rng=rngs["buildings"],
+            sidewalk_m=b.sidewalk_m,
+        )
     world = World(buildings=buildings, road=Road(line, width))
     eph, t0 = _ephemerides(sc, motion.duration_s, recorded_t0)
 
@@ -168,8 +180,17 @@ def generate(sc: Scenario) -> SimulatedDrive:
     R = R_ecef_enu(origin.lat_deg, origin.lon_deg)
     clock = simulate_clock(t_rel, sc.clock, rngs["clock"])
     obs, gnss_truth = simulate_gnss(
-        t0 + t_rel, enu_to_ecef(ant_enu, origin), (at["v_enu_mps"] + lever_rate_e) @ R.T, ant_world, R,
-        eph, facades(buildings) if len(buildings) else None, clock, g, rngs["gnss"])
+        t0 + t_rel,
+        enu_to_ecef(ant_enu, origin),
+        (at["v_enu_mps"] + lever_rate_e) @ R.T,
+        ant_world,
+        R,
+        eph,
+        facades(buildings) if len(buildings) else None,
+        clock,
+        g,
+        rngs["gnss"],
+    )
     can_log, can_truth = simulate_can(t0, motion, sc.can, rngs["can"])
 
     track = None
@@ -178,8 +199,24 @@ def generate(sc: Scenario) -> SimulatedDrive:
         # Frames stop at the last CAN sample (less the CSV's 1 ms rounding): every frame has wheel odometry.
         t_f = cam.frame_times(can_log.t_s[-1] - t0 - 1e-3, sc.camera)
         R_cam, p_cam = cam.camera_poses(motion, t_f, calib.T_body_camera)
-        track = CameraTrack(calibration=calib, t_gps_s=t0 + t_f, R_enu_camera=R_cam, p_enu_camera_m=p_cam,
-                            exposure_gain=cam.exposure_gains(t_f.size, sc.camera, rngs["camera"]))
-    return SimulatedDrive(scenario=sc, origin=origin, t0_gps_s=t0, motion=motion, world=world,
-                          ephemerides=_records_near(eph, t0, t0 + motion.duration_s), gnss=obs,
-                          gnss_truth=gnss_truth, clock=clock, can=can_log, can_truth=can_truth, camera=track)
+        track = CameraTrack(
+            calibration=calib,
+            t_gps_s=t0 + t_f,
+            R_enu_camera=R_cam,
+            p_enu_camera_m=p_cam,
+            exposure_gain=cam.exposure_gains(t_f.size, sc.camera, rngs["camera"]),
+        )
+    return SimulatedDrive(
+        scenario=sc,
+        origin=origin,
+        t0_gps_s=t0,
+        motion=motion,
+        world=world,
+        ephemerides=_records_near(eph, t0, t0 + motion.duration_s),
+        gnss=obs,
+        gnss_truth=gnss_truth,
+        clock=clock,
+        can=can_log,
+        can_truth=can_truth,
+        camera=track,
+    )

@@ -113,9 +113,15 @@ def mirror(points_m: np.ndarray, plane_point_m: np.ndarray, normal: np.ndarray) 
     return points_m - 2.0 * np.einsum("...i,...i->...", points_m - plane_point_m, normal)[..., None] * normal
 
 
-def mirrored_satellites(sat_pos_ecef_m: np.ndarray, sat_vel_ecef_mps: np.ndarray, reflector: np.ndarray,
-                        walls: Facades, rx_ecef_m: np.ndarray, antenna_world_m: np.ndarray,
-                        R_ecef_enu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def mirrored_satellites(
+    sat_pos_ecef_m: np.ndarray,
+    sat_vel_ecef_mps: np.ndarray,
+    reflector: np.ndarray,
+    walls: Facades,
+    rx_ecef_m: np.ndarray,
+    antenna_world_m: np.ndarray,
+    R_ecef_enu: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Satellite states mirrored in their reflecting walls (where ``reflector >= 0``), ECEF.
 
     Parameters
@@ -146,8 +152,9 @@ def mirrored_satellites(sat_pos_ecef_m: np.ndarray, sat_vel_ecef_mps: np.ndarray
     return pos, np.where(hit[..., None], vel_m, sat_vel_ecef_mps)
 
 
-def path_range_rate(sat_pos_m: np.ndarray, sat_vel_mps: np.ndarray, rx_pos_m: np.ndarray,
-                    rx_vel_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def path_range_rate(
+    sat_pos_m: np.ndarray, sat_vel_mps: np.ndarray, rx_pos_m: np.ndarray, rx_vel_mps: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Range (m) and range rate ``u . (v_sat - v_rx)`` (m/s) from receivers to (possibly mirrored)
     satellites; all arrays (..., 3) in one frame."""
     los = sat_pos_m - rx_pos_m
@@ -175,10 +182,18 @@ def _dropouts(shape: tuple[int, int], params: GnssParams, rng: np.random.Generat
     return epoch < np.maximum.accumulate(end, axis=0)
 
 
-def simulate_gnss(t_gps_s: np.ndarray, rx_ecef_m: np.ndarray, rx_vel_ecef_mps: np.ndarray,
-                  antenna_world_m: np.ndarray, R_ecef_enu: np.ndarray, eph: Ephemerides,
-                  walls: Facades | None, clock: ClockTruth, params: GnssParams,
-                  rng: np.random.Generator) -> tuple[GnssObservations, GnssTruth]:
+def simulate_gnss(
+    t_gps_s: np.ndarray,
+    rx_ecef_m: np.ndarray,
+    rx_vel_ecef_mps: np.ndarray,
+    antenna_world_m: np.ndarray,
+    R_ecef_enu: np.ndarray,
+    eph: Ephemerides,
+    walls: Facades | None,
+    clock: ClockTruth,
+    params: GnssParams,
+    rng: np.random.Generator,
+) -> tuple[GnssObservations, GnssTruth]:
     """Observations of every GPS satellite of ``eph`` seen at least once above the mask.
 
     Parameters
@@ -224,14 +239,16 @@ def simulate_gnss(t_gps_s: np.ndarray, rx_ecef_m: np.ndarray, rx_vel_ecef_mps: n
     nlos = paths.path_class == PATH_NLOS
     visible = (paths.path_class == PATH_LOS) | nlos
     if nlos.any():
-        pos, vel = mirrored_satellites(pos, vel, paths.reflector, walls, rx_ecef_m, antenna_world_m,
-                                       R_ecef_enu)
+        pos, vel = mirrored_satellites(
+            pos, vel, paths.reflector, walls, rx_ecef_m, antenna_world_m, R_ecef_enu
+        )
     path_m, rate_mps = path_range_rate(pos, vel, rx_ecef_m[:, None], rx_vel_ecef_mps[:, None])
     prr_true = rate_mps + C_MPS * (clock.drift[:, None] - sat_drift)
 
     shape = above.shape
-    cn0 = (params.cn0_horizon_dbhz + (params.cn0_zenith_dbhz - params.cn0_horizon_dbhz)
-           * np.sqrt(np.clip(np.sin(elevation), 0.0, 1.0)))
+    cn0 = params.cn0_horizon_dbhz + (params.cn0_zenith_dbhz - params.cn0_horizon_dbhz) * np.sqrt(
+        np.clip(np.sin(elevation), 0.0, 1.0)
+    )
     cn0 = cn0 - np.where(nlos, rng.uniform(*params.nlos_loss_range_db, size=prn.size), 0.0)
     cn0 = cn0 + params.cn0_noise_db * rng.standard_normal(shape)
     tracked = visible & (cn0 >= params.tracking_threshold_dbhz) & ~_dropouts(shape, params, rng)
@@ -239,21 +256,37 @@ def simulate_gnss(t_gps_s: np.ndarray, rx_ecef_m: np.ndarray, rx_vel_ecef_mps: n
     gain = 10.0 ** ((45.0 - cn0) / 20.0)
     prr = prr_true + params.prr_sigma_mps * gain * rng.standard_normal(shape)
     outlier = tracked & (rng.random(shape) < params.outlier_probability)
-    prr += np.where(outlier, rng.choice([-1.0, 1.0], size=shape) * rng.uniform(*params.outlier_range_mps,
-                                                                              size=shape), 0.0)
+    prr += np.where(
+        outlier, rng.choice([-1.0, 1.0], size=shape) * rng.uniform(*params.outlier_range_mps, size=shape), 0.0
+    )
     pr_sigma = np.minimum(params.pr_sigma_m * gain, params.pr_sigma_max_m)
-    pr = (path_m + C_MPS * (clock.bias_s[:, None] - sat_clock) + pr_sigma * rng.standard_normal(shape))
+    pr = path_m + C_MPS * (clock.bias_s[:, None] - sat_clock) + pr_sigma * rng.standard_normal(shape)
 
     def measured(a: np.ndarray) -> np.ndarray:
         return np.where(tracked, a, np.nan)
 
-    obs = GnssObservations(t_gps_s=t, prn=prn, pseudorange_m=measured(pr),
-                           doppler_hz=measured(-prr / GPS_L1_WAVELENGTH_M), cn0_dbhz=measured(cn0))
+    obs = GnssObservations(
+        t_gps_s=t,
+        prn=prn,
+        pseudorange_m=measured(pr),
+        doppler_hz=measured(-prr / GPS_L1_WAVELENGTH_M),
+        cn0_dbhz=measured(cn0),
+    )
     truth = GnssTruth(
-        t_gps_s=t, prn=prn, path_class=paths.path_class, tracked=tracked, reflector=paths.reflector,
-        excess_path_m=paths.excess_m, elevation_rad=elevation, azimuth_rad=azimuth,
-        range_m=np.where(visible, path_m, np.nan), range_rate_mps=np.where(visible, rate_mps, np.nan),
-        prr_mps=np.where(visible, prr_true, np.nan), doppler_outlier=outlier,
-        cn0_dbhz=np.where(visible, cn0, np.nan), clock_bias_s=clock.bias_s, clock_drift=clock.drift,
+        t_gps_s=t,
+        prn=prn,
+        path_class=paths.path_class,
+        tracked=tracked,
+        reflector=paths.reflector,
+        excess_path_m=paths.excess_m,
+        elevation_rad=elevation,
+        azimuth_rad=azimuth,
+        range_m=np.where(visible, path_m, np.nan),
+        range_rate_mps=np.where(visible, rate_mps, np.nan),
+        prr_mps=np.where(visible, prr_true, np.nan),
+        doppler_outlier=outlier,
+        cn0_dbhz=np.where(visible, cn0, np.nan),
+        clock_bias_s=clock.bias_s,
+        clock_drift=clock.drift,
     )
     return obs, truth

@@ -116,17 +116,28 @@ class Motion:
         exact to well below a millimetre)."""
         t = np.asarray(t_s, dtype=float)
         out = {}
-        for name in ("p_enu_m", "v_enu_mps", "yaw_rad", "pitch_rad", "roll_rad", "speed_mps",
-                     "yaw_rate_radps", "gyro_z_radps"):
+        for name in (
+            "p_enu_m",
+            "v_enu_mps",
+            "yaw_rad",
+            "pitch_rad",
+            "roll_rad",
+            "speed_mps",
+            "yaw_rate_radps",
+            "gyro_z_radps",
+        ):
             a = getattr(self, name)
-            out[name] = (np.column_stack([np.interp(t, self.t_s, a[:, k]) for k in range(a.shape[1])])
-                         if a.ndim == 2 else np.interp(t, self.t_s, a))
+            out[name] = (
+                np.column_stack([np.interp(t, self.t_s, a[:, k]) for k in range(a.shape[1])])
+                if a.ndim == 2
+                else np.interp(t, self.t_s, a)
+            )
         return out
 
 
 def body_z_rate(yaw_rate_radps, pitch_rad, roll_rad, pitch_rate_radps) -> np.ndarray:
     """Angular rate about the body z axis from Z-Y-X Euler angles and rates, rad/s."""
-    return (yaw_rate_radps * np.cos(pitch_rad) * np.cos(roll_rad) - pitch_rate_radps * np.sin(roll_rad))
+    return yaw_rate_radps * np.cos(pitch_rad) * np.cos(roll_rad) - pitch_rate_radps * np.sin(roll_rad)
 
 
 def _speed_limits(route: Route, params: SpeedParams, rng: np.random.Generator):
@@ -223,8 +234,14 @@ def drive_route(route: Route, params: SpeedParams, rng: np.random.Generator) -> 
     p = np.column_stack([p2, np.zeros(t.size)])
     v_enu = np.column_stack([v * np.cos(yaw), v * np.sin(yaw), np.zeros(t.size)])
     return Motion(
-        t_s=t, p_enu_m=p, v_enu_mps=v_enu, yaw_rad=yaw, pitch_rad=pitch, roll_rad=roll,
-        speed_mps=v * np.cos(pitch), yaw_rate_radps=yaw_rate,
+        t_s=t,
+        p_enu_m=p,
+        v_enu_mps=v_enu,
+        yaw_rad=yaw,
+        pitch_rad=pitch,
+        roll_rad=roll,
+        speed_mps=v * np.cos(pitch),
+        yaw_rate_radps=yaw_rate,
         gyro_z_radps=body_z_rate(yaw_rate, pitch, roll, np.gradient(pitch, TRUTH_PERIOD_S)),
     )
 
@@ -237,11 +254,18 @@ def _smooth(a: np.ndarray, sigma_samples: float) -> np.ndarray:
     pad = int(np.ceil(4 * sigma_samples))
     widths = [(pad, pad)] + [(0, 0)] * (a.ndim - 1)
     padded = np.pad(a, widths, mode="reflect", reflect_type="odd")
-    return gaussian_filter1d(padded, sigma_samples, axis=0, mode="nearest")[pad:pad + a.shape[0]]
+    return gaussian_filter1d(padded, sigma_samples, axis=0, mode="nearest")[pad : pad + a.shape[0]]
 
 
-def follow_trajectory(t_s: np.ndarray, p_enu_m: np.ndarray, yaw_rad: np.ndarray, pitch_rad: np.ndarray,
-                      roll_rad: np.ndarray, *, smoothing_samples: float = 1.0) -> Motion:
+def follow_trajectory(
+    t_s: np.ndarray,
+    p_enu_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    pitch_rad: np.ndarray,
+    roll_rad: np.ndarray,
+    *,
+    smoothing_samples: float = 1.0,
+) -> Motion:
     """Truth motion at :data:`TRUTH_PERIOD_S` through recorded poses.
 
     Each channel is smoothed lightly (Gaussian, ``smoothing_samples`` input samples) and then
@@ -269,15 +293,22 @@ def follow_trajectory(t_s: np.ndarray, p_enu_m: np.ndarray, yaw_rad: np.ndarray,
         raise DataError(f"a trajectory needs at least 4 samples, got {t.size}")
     rel = t - t[0]
     pos = CubicSpline(rel, _smooth(np.asarray(p_enu_m, dtype=float), smoothing_samples), axis=0)
-    angles = CubicSpline(rel, _smooth(np.column_stack([np.unwrap(yaw_rad), pitch_rad, roll_rad]),
-                                      smoothing_samples), axis=0)
+    angles = CubicSpline(
+        rel, _smooth(np.column_stack([np.unwrap(yaw_rad), pitch_rad, roll_rad]), smoothing_samples), axis=0
+    )
     tt = np.arange(int(np.floor(rel[-1] / TRUTH_PERIOD_S)) + 1) * TRUTH_PERIOD_S
     p, v = pos(tt), pos(tt, 1)
     ang, ang_rate = angles(tt), angles(tt, 1)
     yaw, pitch, roll = ang.T
     R = rot_zyx(yaw, pitch, roll)
     return Motion(
-        t_s=tt, p_enu_m=p, v_enu_mps=v, yaw_rad=yaw, pitch_rad=pitch, roll_rad=roll,
-        speed_mps=np.einsum("ni,ni->n", v, R[:, :, 0]), yaw_rate_radps=ang_rate[:, 0],
+        t_s=tt,
+        p_enu_m=p,
+        v_enu_mps=v,
+        yaw_rad=yaw,
+        pitch_rad=pitch,
+        roll_rad=roll,
+        speed_mps=np.einsum("ni,ni->n", v, R[:, :, 0]),
+        yaw_rate_radps=ang_rate[:, 0],
         gyro_z_radps=body_z_rate(ang_rate[:, 0], pitch, roll, ang_rate[:, 1]),
     )

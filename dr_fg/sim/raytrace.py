@@ -59,8 +59,14 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...i,...i->...", a, b)
 
 
-def segments_blocked(start_m: np.ndarray, direction: np.ndarray, length_m: np.ndarray, walls: Facades,
-                     wall_index: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
+def segments_blocked(
+    start_m: np.ndarray,
+    direction: np.ndarray,
+    length_m: np.ndarray,
+    walls: Facades,
+    wall_index: np.ndarray,
+    exclude: np.ndarray | None = None,
+) -> np.ndarray:
     """Whether each segment ``start + t direction, 0 < t < length`` passes through one of the walls.
 
     Parameters
@@ -91,17 +97,24 @@ def segments_blocked(start_m: np.ndarray, direction: np.ndarray, length_m: np.nd
     on, ou = _dot(o, nrm), _dot(o, u)
     step = max(_PAIRS_PER_CHUNK // wall_index.size, 1)
     for a in range(0, n, step):
-        p, d = start_m[a:a + step], direction[a:a + step]
+        p, d = start_m[a : a + step], direction[a : a + step]
         denom = d @ nrm.T
         with np.errstate(divide="ignore", invalid="ignore"):
             t = (on - p @ nrm.T) / denom
         along = p @ u.T + t * (d @ u.T) - ou
         z = p[:, 2:3] + t * d[:, 2:3]
-        hit = ((np.abs(denom) > 1e-12) & (t > _EPS_M) & (t < length_m[a:a + step, None] - _EPS_M)
-               & (along >= 0.0) & (along <= w) & (z >= 0.0) & (z <= h))
+        hit = (
+            (np.abs(denom) > 1e-12)
+            & (t > _EPS_M)
+            & (t < length_m[a : a + step, None] - _EPS_M)
+            & (along >= 0.0)
+            & (along <= w)
+            & (z >= 0.0)
+            & (z <= h)
+        )
         if exclude is not None:
-            hit &= wall_index[None, :] != exclude[a:a + step, None]
-        out[a:a + step] = hit.any(axis=1)
+            hit &= wall_index[None, :] != exclude[a : a + step, None]
+        out[a : a + step] = hit.any(axis=1)
     return out
 
 
@@ -124,8 +137,8 @@ def reflections(antenna_m: np.ndarray, direction: np.ndarray, walls: Facades, wa
     excess_m (K,) extra path length.
     """
     nrm, o = walls.normal_enu[wall_index], walls.origin_enu_m[wall_index]
-    nd = direction @ nrm.T                                   # satellite in front: > 0
-    front = antenna_m @ nrm.T - _dot(o, nrm)                 # antenna in front: > 0
+    nd = direction @ nrm.T  # satellite in front: > 0
+    front = antenna_m @ nrm.T - _dot(o, nrm)  # antenna in front: > 0
     ray, k = np.nonzero((nd > 1e-9) & (front > _EPS_M))
     wall = wall_index[k]
     n_k = walls.normal_enu[wall]
@@ -133,14 +146,23 @@ def reflections(antenna_m: np.ndarray, direction: np.ndarray, walls: Facades, wa
     leg = front[ray, k] / nd[ray, k]
     point = antenna_m[ray] + leg[:, None] * mirrored
     along = _dot(point - walls.origin_enu_m[wall], walls.u_axis[wall])
-    inside = ((along >= 0.0) & (along <= walls.width_m[wall]) & (point[:, 2] >= 0.0)
-              & (point[:, 2] <= walls.height_m[wall]))
+    inside = (
+        (along >= 0.0)
+        & (along <= walls.width_m[wall])
+        & (point[:, 2] >= 0.0)
+        & (point[:, 2] <= walls.height_m[wall])
+    )
     excess = 2.0 * front[ray, k] * nd[ray, k]
     return ray[inside], wall[inside], point[inside], mirrored[inside], leg[inside], excess[inside]
 
 
-def _walls_near(walls: Facades, centre_m: np.ndarray, radius_m: float, heading: np.ndarray | None = None,
-                length_m: float = 0.0) -> np.ndarray:
+def _walls_near(
+    walls: Facades,
+    centre_m: np.ndarray,
+    radius_m: float,
+    heading: np.ndarray | None = None,
+    length_m: float = 0.0,
+) -> np.ndarray:
     """Facades within ``radius_m`` (horizontally) of the point ``centre_m``, or of the horizontal segment
     from it along the unit ``heading`` (2,) for ``length_m``."""
     end = centre_m[:2] if heading is None else centre_m[:2] + length_m * heading
@@ -148,8 +170,9 @@ def _walls_near(walls: Facades, centre_m: np.ndarray, radius_m: float, heading: 
     return np.flatnonzero(d <= radius_m)
 
 
-def _first_clear_reflection(cand, antenna_m, direction, walls, centre_m, radius_m, corridor_m, heading,
-                            reach_m):
+def _first_clear_reflection(
+    cand, antenna_m, direction, walls, centre_m, radius_m, corridor_m, heading, reach_m
+):
     """Per ray, the reflection candidate with the shortest extra path whose two legs are clear.
 
     Candidates are tried in order of extra path (the best of every ray first, then the next best of the
@@ -172,20 +195,32 @@ def _first_clear_reflection(cand, antenna_m, direction, walls, centre_m, radius_
         if try_now.size == 0:
             break
         leg_h = float(np.max(leg[try_now] * np.hypot(mirrored[try_now, 0], mirrored[try_now, 1])))
-        ok = ~segments_blocked(antenna_m[ray[try_now]], mirrored[try_now], leg[try_now], walls,
-                               _walls_near(walls, centre_m, radius_m + leg_h), exclude=wall[try_now])
+        ok = ~segments_blocked(
+            antenna_m[ray[try_now]],
+            mirrored[try_now],
+            leg[try_now],
+            walls,
+            _walls_near(walls, centre_m, radius_m + leg_h),
+            exclude=wall[try_now],
+        )
         # The second leg climbs from the reflection point along the satellite's direction.
         rest = try_now[ok]
-        ok[ok] = ~segments_blocked(point[rest], direction[ray[rest]], np.full(rest.size, np.inf), walls,
-                                   _walls_near(walls, centre_m, corridor_m + leg_h, heading, reach_m),
-                                   exclude=wall[rest])
+        ok[ok] = ~segments_blocked(
+            point[rest],
+            direction[ray[rest]],
+            np.full(rest.size, np.inf),
+            walls,
+            _walls_near(walls, centre_m, corridor_m + leg_h, heading, reach_m),
+            exclude=wall[rest],
+        )
         chosen[try_now[ok]] = True
         resolved[ray[try_now[ok]]] = True
     return ray[chosen], wall[chosen], extra[chosen]
 
 
-def trace_paths(antenna_m: np.ndarray, direction: np.ndarray, above_mask: np.ndarray,
-                walls: Facades | None) -> Paths:
+def trace_paths(
+    antenna_m: np.ndarray, direction: np.ndarray, above_mask: np.ndarray, walls: Facades | None
+) -> Paths:
     """Classify every (epoch, satellite) path as LOS, NLOS (with its reflector) or blocked.
 
     Parameters
@@ -240,8 +275,9 @@ def trace_paths(antenna_m: np.ndarray, direction: np.ndarray, above_mask: np.nda
             excess[epochs, s] = np.nan
             around = _walls_near(walls, centre, radius + reach)
             cand = reflections(a[b_rows], d[b_rows], walls, around)
-            ray, wall, extra = _first_clear_reflection(cand, a[b_rows], d[b_rows], walls, centre,
-                                                       radius, corridor, heading, reach)
+            ray, wall, extra = _first_clear_reflection(
+                cand, a[b_rows], d[b_rows], walls, centre, radius, corridor, heading, reach
+            )
             hit = epochs[ray]
             path_class[hit, s] = PATH_NLOS
             reflector[hit, s] = wall

@@ -109,12 +109,13 @@ def _clip_near(q: np.ndarray, near: float) -> tuple[np.ndarray, np.ndarray]:
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from point p (2,) to segments a -> b (..., 2)."""
     d = b - a
-    t = np.clip(np.einsum("...i,...i->...", p - a, d) / np.maximum(np.einsum("...i,...i->...", d, d), 1e-12),
-                0.0, 1.0)
+    t = np.clip(
+        np.einsum("...i,...i->...", p - a, d) / np.maximum(np.einsum("...i,...i->...", d, d), 1e-12), 0.0, 1.0
+    )
     return np.linalg.norm(a + t[..., None] * d - p, axis=-1)
 
 
-_GROWTH = (2.0 ** np.arange(9) - 1.0)
+_GROWTH = 2.0 ** np.arange(9) - 1.0
 """Offsets, in units of the distance to a surface, of the cuts that split it into pieces."""
 
 
@@ -126,8 +127,10 @@ def _split(owner: np.ndarray, centre: np.ndarray, scale: np.ndarray, length: np.
     owner (P,) of each piece, and its ends lo (P,), hi (P,).
     """
     offs = scale[:, None] * _GROWTH[None, :]
-    cuts = np.concatenate([centre[:, None] - offs, centre[:, None] + offs[:, 1:],
-                           np.zeros((len(owner), 1)), length[:, None]], axis=1)
+    cuts = np.concatenate(
+        [centre[:, None] - offs, centre[:, None] + offs[:, 1:], np.zeros((len(owner), 1)), length[:, None]],
+        axis=1,
+    )
     cuts = np.sort(np.clip(cuts, 0.0, length[:, None]), axis=1)
     lo, hi = cuts[:, :-1], cuts[:, 1:]
     piece = hi - lo > 1e-6
@@ -156,16 +159,27 @@ class Renderer:
         Budget of the texture cache, MB.
     """
 
-    def __init__(self, world: World, K: np.ndarray, width: int, height: int, seed: int, *,
-                 noise_sigma: float = 2.0, vignetting: float = 0.12, cache_mb: float = 256.0) -> None:
+    def __init__(
+        self,
+        world: World,
+        K: np.ndarray,
+        width: int,
+        height: int,
+        seed: int,
+        *,
+        noise_sigma: float = 2.0,
+        vignetting: float = 0.12,
+        cache_mb: float = 256.0,
+    ) -> None:
         K = np.asarray(K, dtype=float)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
             raise ConfigError(f"K must be a finite (3, 3) intrinsic matrix with fx, fy > 0, got {K.tolist()}")
         if width < 8 or height < 8:
             raise ConfigError(f"image size must be at least 8 x 8 pixels, got {width} x {height}")
         if not (noise_sigma >= 0) or not (0 <= vignetting < 1):
-            raise ConfigError(f"need noise_sigma >= 0 and 0 <= vignetting < 1, got {noise_sigma}, "
-                              f"{vignetting}")
+            raise ConfigError(
+                f"need noise_sigma >= 0 and 0 <= vignetting < 1, got {noise_sigma}, {vignetting}"
+            )
         world.check()
         self.world, self.K, self.width, self.height, self.seed = world, K, int(width), int(height), int(seed)
         self.K_inv = np.linalg.inv(K)
@@ -217,7 +231,7 @@ class Renderer:
         self._vignette = (1.0 - np.float32(vignetting) * r2).astype(np.float32)
         rng = np.random.default_rng([self.seed, 0x401])
         shape = (_NOISE_BANK, h + _NOISE_PAD, w + _NOISE_PAD)
-        self._noise = (rng.standard_normal(shape, dtype=np.float32) * np.float32(self.noise_sigma))
+        self._noise = rng.standard_normal(shape, dtype=np.float32) * np.float32(self.noise_sigma)
         sx = np.arange(0, w, _BACKGROUND_STEP) + 0.5 * (_BACKGROUND_STEP - 1)
         sy = np.arange(0, h, _BACKGROUND_STEP) + 0.5 * (_BACKGROUND_STEP - 1)
         gx, gy = np.meshgrid(sx, sy)
@@ -227,9 +241,15 @@ class Renderer:
         f, b = self.facades, self.world.buildings
         k = int(f.building_index[i])
         return textures.facade_texture(
-            float(f.width_m[i]), float(f.height_m[i]), f.normal_enu[i], building_seed=int(b.seed_id[k]),
-            wall=i % 4, world_seed=self.seed, shape=(int(self._f_rows[i]), int(self._f_cols[i])),
-            grain=self._grain)
+            float(f.width_m[i]),
+            float(f.height_m[i]),
+            f.normal_enu[i],
+            building_seed=int(b.seed_id[k]),
+            wall=i % 4,
+            world_seed=self.seed,
+            shape=(int(self._f_rows[i]), int(self._f_cols[i])),
+            grain=self._grain,
+        )
 
     def _build_tile(self, i: int) -> np.ndarray:
         e0, n0 = self._tile_origin[i]
@@ -246,8 +266,11 @@ class Renderer:
         haze = np.exp(np.minimum(sin_el, 0.0) * 25.0)
         ground = textures.FAR_GROUND + (textures.SKY_HORIZON - textures.FAR_GROUND) * 0.6 * haze
         small = (np.where(sin_el >= 0, sky, ground) + 0.5).astype(np.uint8)
-        full = cv2.resize(small, (small.shape[1] * _BACKGROUND_STEP, small.shape[0] * _BACKGROUND_STEP),
-                          interpolation=cv2.INTER_LINEAR)
+        full = cv2.resize(
+            small,
+            (small.shape[1] * _BACKGROUND_STEP, small.shape[0] * _BACKGROUND_STEP),
+            interpolation=cv2.INTER_LINEAR,
+        )
         return np.ascontiguousarray(full[: self.height, : self.width])
 
     def _frustum_out(self, pc: np.ndarray) -> np.ndarray:
@@ -284,13 +307,16 @@ class Renderer:
         # Horizontal distance from the camera to each slice.
         o, u = f.origin_enu_m[fi], f.u_axis[fi]
         d_slice = _segment_distance(p[:2], (o + a0[:, None] * u)[:, :2], (o + a1[:, None] * u)[:, :2])
-        k, z0, z1 = _split(np.arange(len(fi)), np.full(len(fi), p[2]), np.maximum(d_slice, 1.0),
-                           f.height_m[fi])
+        k, z0, z1 = _split(
+            np.arange(len(fi)), np.full(len(fi), p[2]), np.maximum(d_slice, 1.0), f.height_m[fi]
+        )
         fi, a0, a1, o, u = fi[k], a0[k], a1[k], o[k], u[k]
         up = np.array([0.0, 0.0, 1.0])
         bl, br = o + a0[:, None] * u, o + a1[:, None] * u
-        quads = np.stack([bl + np.outer(z0, up), br + np.outer(z0, up), br + np.outer(z1, up),
-                          bl + np.outer(z1, up)], axis=1)
+        quads = np.stack(
+            [bl + np.outer(z0, up), br + np.outer(z0, up), br + np.outer(z1, up), bl + np.outer(z1, up)],
+            axis=1,
+        )
         keep = ~self._frustum_out((quads - p) @ R)
         return fi[keep], quads[keep]
 
@@ -307,8 +333,13 @@ class Renderer:
         keep = ~self._frustum_out((quads - p) @ R)
         return idx[keep], quads[keep]
 
-    def render(self, R_enu_camera: np.ndarray, p_enu_camera_m: np.ndarray, frame_index: int,
-               exposure_gain: float = 1.0) -> np.ndarray:
+    def render(
+        self,
+        R_enu_camera: np.ndarray,
+        p_enu_camera_m: np.ndarray,
+        frame_index: int,
+        exposure_gain: float = 1.0,
+    ) -> np.ndarray:
         """Render one frame.
 
         Parameters
@@ -341,9 +372,20 @@ class Renderer:
             idx, quads = tiles
             s = GROUND_TILE_M / self._tile_px
             origin = np.column_stack([self._tile_origin[idx] + [0.0, GROUND_TILE_M], np.zeros(len(idx))])
-            self._draw(img, R, p, quads, origin, np.tile([s, 0.0, 0.0], (len(idx), 1)),
-                       np.tile([0.0, -s, 0.0], (len(idx), 1)), np.tile([0.0, 0.0, 1.0], (len(idx), 1)),
-                       GROUND_PX_PER_M, idx, self._ground_tex, np.arange(len(idx)))
+            self._draw(
+                img,
+                R,
+                p,
+                quads,
+                origin,
+                np.tile([s, 0.0, 0.0], (len(idx), 1)),
+                np.tile([0.0, -s, 0.0], (len(idx), 1)),
+                np.tile([0.0, 0.0, 1.0], (len(idx), 1)),
+                GROUND_PX_PER_M,
+                idx,
+                self._ground_tex,
+                np.arange(len(idx)),
+            )
         pieces = self._visible_facade_pieces(R, p)
         if pieces is not None:
             fi, quads = pieces
@@ -352,8 +394,20 @@ class Renderer:
             a, b = self._edges
             d_building = _segment_distance(p[:2], a, b).min(axis=1)
             order = np.lexsort((fi, -d_building[bi]))
-            self._draw(img, R, p, quads, self._f_origin[fi], self._f_col_axis[fi], self._f_row_axis[fi],
-                       f.normal_enu[fi], FACADE_PX_PER_M, fi, self._facade_tex, order)
+            self._draw(
+                img,
+                R,
+                p,
+                quads,
+                self._f_origin[fi],
+                self._f_col_axis[fi],
+                self._f_row_axis[fi],
+                f.normal_enu[fi],
+                FACADE_PX_PER_M,
+                fi,
+                self._facade_tex,
+                order,
+            )
         return self._sensor(img, frame_index, exposure_gain)
 
     def _draw(self, img, R, p, quads, origin, col_axis, row_axis, normal, px_per_m, tex_key, cache, order):
@@ -384,9 +438,15 @@ class Renderer:
         level = np.clip(level, 0, MIP_LEVELS - 1).astype(int)
 
         # Texture-to-camera map for texel centres at each level, then image-to-texture homographies.
-        scale = (2.0 ** level)[:, None]
-        M = np.stack([(col_axis * scale) @ R, (row_axis * scale) @ R,
-                      (origin + 0.5 * scale * (col_axis + row_axis) - p) @ R], axis=2)
+        scale = (2.0**level)[:, None]
+        M = np.stack(
+            [
+                (col_axis * scale) @ R,
+                (row_axis * scale) @ R,
+                (origin + 0.5 * scale * (col_axis + row_axis) - p) @ R,
+            ],
+            axis=2,
+        )
         T = np.tile(np.eye(3), (len(pts), 1, 1))
         T[:, :2, 2] = lo
         H_inv = np.linalg.inv(np.where(draw[:, None, None], self.K @ M, np.eye(3))) @ T
@@ -396,8 +456,14 @@ class Renderer:
         clipped = (pc[..., 2] < NEAR_M).any(axis=1)
         # The texels each quad covers, one texel wider on every side (so that neighbouring pieces of a
         # texture overlap and leave no crack), at the quad's level; the homography then maps into them.
-        span = np.stack([np.einsum("qci,qi->qc", quads - origin[:, None], axis) /
-                         np.einsum("qi,qi->q", axis, axis)[:, None] for axis in (col_axis, row_axis)], axis=2)
+        span = np.stack(
+            [
+                np.einsum("qci,qi->qc", quads - origin[:, None], axis)
+                / np.einsum("qi,qi->q", axis, axis)[:, None]
+                for axis in (col_axis, row_axis)
+            ],
+            axis=2,
+        )
         t_lo = np.maximum(np.floor(span.min(axis=1) / scale).astype(int) - 1, 0)
         t_hi = np.ceil(span.max(axis=1) / scale).astype(int) + 1
         H_inv[:, :2, :] -= t_lo[:, :, None] * H_inv[:, 2:3, :]
@@ -433,13 +499,23 @@ class Renderer:
         rng = np.random.default_rng([self.seed, int(frame_index) & 0xFFFFFFFF, 0x5E])
         k = int(rng.integers(_NOISE_BANK))
         dy, dx = (int(v) for v in rng.integers(0, _NOISE_PAD, size=2))
-        noise = self._noise[k, dy:dy + self.height, dx:dx + self.width]
+        noise = self._noise[k, dy : dy + self.height, dx : dx + self.width]
         return cv2.add(lit, noise, dtype=cv2.CV_8U)
 
 
-def render_frame(world: World, R_enu_camera: np.ndarray, p_enu_camera_m: np.ndarray, K: np.ndarray,
-                 width: int, height: int, *, frame_index: int, seed: int, exposure_gain: float = 1.0,
-                 noise_sigma: float = 2.0) -> np.ndarray:
+def render_frame(
+    world: World,
+    R_enu_camera: np.ndarray,
+    p_enu_camera_m: np.ndarray,
+    K: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    frame_index: int,
+    seed: int,
+    exposure_gain: float = 1.0,
+    noise_sigma: float = 2.0,
+) -> np.ndarray:
     """Render one frame of ``world`` (see :class:`Renderer`, which amortises the set-up over many frames).
 
     Parameters

@@ -58,8 +58,9 @@ class RouteParams:
         if not (0 < turn_m < lo):
             raise ConfigError(f"corner_radius_m {self.corner_radius_m!r} makes turns longer than a street")
         if not (0 < self.street_width_range_m[0] <= self.street_width_range_m[1]):
-            raise ConfigError(f"street_width_range_m must be 0 < min <= max, got "
-                              f"{self.street_width_range_m!r}")
+            raise ConfigError(
+                f"street_width_range_m must be 0 < min <= max, got {self.street_width_range_m!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ class Route:
 
     def _progress(self, s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Turn progress x in [0, 1] (N, K) and its derivative dx/ds."""
-        x = (np.asarray(s_m, dtype=float)[..., None] - self.turn_s_m + 0.5 * self.turn_length_m)
+        x = np.asarray(s_m, dtype=float)[..., None] - self.turn_s_m + 0.5 * self.turn_length_m
         x = x / self.turn_length_m
         inside = (x > 0) & (x < 1)
         return np.clip(x, 0.0, 1.0), np.where(inside, 1.0 / self.turn_length_m, 0.0)
@@ -137,6 +138,7 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
 
 def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     """Smallest distance between the segment p0-p1 (2,) and each segment q0[i]-q1[i] (N, 2), m (2-D)."""
+
     def point_seg(a, b0, b1):
         d = b1 - b0
         t = np.clip(np.einsum("...i,...i", a - b0, d) / np.maximum(np.einsum("...i,...i", d, d), 1e-12), 0, 1)
@@ -151,8 +153,9 @@ def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndar
         t = cross(q0 - p0, s) / denom
         u = cross(q0 - p0, r) / denom
     intersect = (denom != 0) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
-    d = np.minimum.reduce([point_seg(p0, q0, q1), point_seg(p1, q0, q1), point_seg(q0, p0, p1),
-                           point_seg(q1, p0, p1)])
+    d = np.minimum.reduce(
+        [point_seg(p0, q0, q1), point_seg(p1, q0, q1), point_seg(q0, p0, p1), point_seg(q1, p0, p1)]
+    )
     return np.where(intersect, 0.0, d)
 
 
@@ -193,8 +196,11 @@ def random_route(params: RouteParams, rng: np.random.Generator) -> Route:
         while total < params.length_m and ok:
             ok = False
             for _attempt in range(12):
-                turn = 0.0 if not lengths else rng.choice([-1.0, 1.0]) * np.radians(
-                    rng.uniform(*params.turn_angle_range_deg))
+                turn = (
+                    0.0
+                    if not lengths
+                    else rng.choice([-1.0, 1.0]) * np.radians(rng.uniform(*params.turn_angle_range_deg))
+                )
                 length = min(rng.uniform(lo, hi), params.length_m - total)
                 new_heading = heading + turn
                 end = vertices[-1] + length * np.array([np.cos(new_heading), np.sin(new_heading)])

@@ -77,9 +77,18 @@ class Scenario:
 SCENARIOS = ("shinjuku", "open-sky")
 
 
-def scenario(name: str, *, seed: int = 0, length_m: float | None = None, camera_scale: float = 1.0,
-             trajectory: str | Path | None = None, nav: str | Path | None = None,
-             camera: bool = True, camera_focal_error: float = 0.0, gyro_scale_error: float = 0.0) -> Scenario:
+def scenario(
+    name: str,
+    *,
+    seed: int = 0,
+    length_m: float | None = None,
+    camera_scale: float = 1.0,
+    trajectory: str | Path | None = None,
+    nav: str | Path | None = None,
+    camera: bool = True,
+    camera_focal_error: float = 0.0,
+    gyro_scale_error: float = 0.0,
+) -> Scenario:
     """The resolved parameters of a named scenario.
 
     Parameters
@@ -125,11 +134,14 @@ def scenario(name: str, *, seed: int = 0, length_m: float | None = None, camera_
         if p is not None and not Path(p).is_file():
             raise ConfigError(f"{what} file {p} does not exist")
     return Scenario(
-        name=name, seed=seed, route=route,
+        name=name,
+        seed=seed,
+        route=route,
         buildings=None if name == "open-sky" else BuildingParams(),
         camera=CameraParams(focal_error=float(camera_focal_error)),
         can=CanParams(gyro_scale_error=float(gyro_scale_error)),
-        camera_enabled=bool(camera), camera_scale=float(camera_scale),
+        camera_enabled=bool(camera),
+        camera_scale=float(camera_scale),
         trajectory=None if trajectory is None else str(Path(trajectory).resolve()),
         trajectory_length_m=None if trajectory is None or length_m is None else float(length_m),
         nav=None if nav is None else str(Path(nav).resolve()),

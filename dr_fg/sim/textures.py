@@ -59,7 +59,7 @@ def _tiled(tile: np.ndarray, rows: int, cols: int, rng: np.random.Generator) -> 
     n = tile.shape[0]
     dy, dx = rng.integers(0, n, size=2)
     reps = (-(-(rows + dy) // n), -(-(cols + dx) // n))
-    return np.tile(tile, reps)[dy:dy + rows, dx:dx + cols]
+    return np.tile(tile, reps)[dy : dy + rows, dx : dx + cols]
 
 
 def _tiled_at(tile: np.ndarray, row0: int, col0: int, rows: int, cols: int) -> np.ndarray:
@@ -67,15 +67,17 @@ def _tiled_at(tile: np.ndarray, row0: int, col0: int, rows: int, cols: int) -> n
     n = tile.shape[0]
     dy, dx = row0 % n, col0 % n
     reps = (-(-(rows + dy) // n), -(-(cols + dx) // n))
-    return np.tile(tile, reps)[dy:dy + rows, dx:dx + cols]
+    return np.tile(tile, reps)[dy : dy + rows, dx : dx + cols]
 
 
 def _hash_uniform(i: np.ndarray, j: np.ndarray, seed: int) -> np.ndarray:
     """Uniform [0, 1) values that depend only on the integer lattice coordinates and the seed."""
     with np.errstate(over="ignore"):
-        x = (i.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-             ^ j.astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
-             ^ np.uint64(seed & 0xFFFFFFFF) * np.uint64(0x165667B19E3779F9))
+        x = (
+            i.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+            ^ j.astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+            ^ np.uint64(seed & 0xFFFFFFFF) * np.uint64(0x165667B19E3779F9)
+        )
         x ^= x >> np.uint64(31)
         x *= np.uint64(0xBF58476D1CE4E5B9)
         x ^= x >> np.uint64(27)
@@ -87,12 +89,14 @@ def _hash_uniform(i: np.ndarray, j: np.ndarray, seed: int) -> np.ndarray:
 def _smooth_field(rows: int, cols: int, cell_px: float, amplitude: float, rng: np.random.Generator):
     """Low-frequency random field (rows, cols) float32 of about ``amplitude`` std, features ~cell_px."""
     small = rng.standard_normal((max(2, int(rows / cell_px) + 2), max(2, int(cols / cell_px) + 2)))
-    return cv2.resize(small.astype(np.float32) * np.float32(amplitude), (cols, rows),
-                      interpolation=cv2.INTER_CUBIC)
+    return cv2.resize(
+        small.astype(np.float32) * np.float32(amplitude), (cols, rows), interpolation=cv2.INTER_CUBIC
+    )
 
 
-def _irregular_cells(x_m: np.ndarray, length_m: float, mean_m: float, joint_m: float,
-                     rng: np.random.Generator):
+def _irregular_cells(
+    x_m: np.ndarray, length_m: float, mean_m: float, joint_m: float, rng: np.random.Generator
+):
     """Cells of random size (mean_m +- 30 %) along [0, length_m]: cell index of each coordinate, and
     whether it lies on a joint (within joint_m after a cell's start)."""
     sizes = mean_m * rng.uniform(0.7, 1.3, int(length_m / (0.7 * mean_m)) + 2)
@@ -106,8 +110,17 @@ def facade_shading(normal_enu: np.ndarray) -> float:
     return float(0.72 + 0.38 * max(0.0, float(np.dot(normal_enu, SUN_DIRECTION_ENU))))
 
 
-def facade_texture(width_m: float, height_m: float, normal_enu: np.ndarray, *, building_seed: int,
-                   wall: int, world_seed: int, shape: tuple[int, int], grain: np.ndarray) -> np.ndarray:
+def facade_texture(
+    width_m: float,
+    height_m: float,
+    normal_enu: np.ndarray,
+    *,
+    building_seed: int,
+    wall: int,
+    world_seed: int,
+    shape: tuple[int, int],
+    grain: np.ndarray,
+) -> np.ndarray:
     """Texture of one facade, row 0 at the roof, column 0 at the wall's left end seen from outside.
 
     Parameters
@@ -236,8 +249,9 @@ class GroundPainter:
     def __init__(self, route: RouteSamples, world_seed: int) -> None:
         self.route = route
         self.world_seed = world_seed
-        self._grains = [grain_tile(world_seed, n, salt=k + 1) * np.float32(0.8)
-                        for k, n in enumerate(_GROUND_GRAIN_SIZES)]
+        self._grains = [
+            grain_tile(world_seed, n, salt=k + 1) * np.float32(0.8) for k, n in enumerate(_GROUND_GRAIN_SIZES)
+        ]
         self.tree = cKDTree(route.p_enu_m)
         self.crosswalk_s_m = crosswalk_positions(route, world_seed)
 
@@ -263,13 +277,13 @@ class GroundPainter:
         i0, j0 = round(e0_m / _LATTICE_M) - 1, round((n0_m + size_m) / _LATTICE_M) + 1
         jj, ii = np.meshgrid(j0 - np.arange(n_cells + 3), i0 + np.arange(n_cells + 3), indexing="ij")
         # Uniform values of the requested standard deviation.
-        small = ((_hash_uniform(ii, jj, self.world_seed) - 0.5) * (amplitude * np.sqrt(12.0)))
+        small = (_hash_uniform(ii, jj, self.world_seed) - 0.5) * (amplitude * np.sqrt(12.0))
         small = small.astype(np.float32)
         big = cv2.resize(small, (small.shape[1] * f, small.shape[0] * f), interpolation=cv2.INTER_CUBIC)
         # Lattice node k sits at texel f * k + f / 2 - 0.5 of ``big`` and at texel f * (k - 1) - 0.5 of the
         # tile: crop 1.5 f.
         c = f + f // 2
-        return big[c:c + P, c:c + P]
+        return big[c : c + P, c : c + P]
 
     def tile(self, e0_m: float, n0_m: float, size_m: float, px_per_m: float) -> np.ndarray:
         """Texture (P, P) uint8 of the square ground tile [e0, e0 + size] x [n0, n0 + size].
@@ -286,8 +300,12 @@ class GroundPainter:
         g = (np.arange(nc) - 1) * step + 0.5 * step
         e_c, n_c = np.meshgrid(e0_m + g / px_per_m, n0_m + size_m - g / px_per_m)
         coarse = self._street_coordinates(e_c, n_c)
-        s, lat, hw = (cv2.resize(a, (nc * step, nc * step), interpolation=cv2.INTER_LINEAR)
-                      [step:step + P, step:step + P] for a in coarse)
+        s, lat, hw = (
+            cv2.resize(a, (nc * step, nc * step), interpolation=cv2.INTER_LINEAR)[
+                step : step + P, step : step + P
+            ]
+            for a in coarse
+        )
         alat = np.abs(lat)
         e = e0_m + (np.arange(P, dtype=np.float32) + 0.5) / px_per_m
         n = n0_m + size_m - (np.arange(P, dtype=np.float32) + 0.5) / px_per_m

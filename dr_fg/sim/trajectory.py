@@ -25,9 +25,16 @@ from dr_fg.frames import wrap_angle
 from dr_fg.io.tables import read_csv, read_lines
 
 _NED_COLUMNS = {
-    "tow": "GPS TOW (s)", "week": "GPS Week", "lat": "Latitude (deg)", "lon": "Longitude (deg)",
-    "h": "Ellipsoid Height (m)", "roll": "Roll (deg)", "pitch": "Pitch (deg)", "heading": "Heading (deg)",
-    "ve": "East Velocity (m/s)", "vn": "North Velocity (m/s)",
+    "tow": "GPS TOW (s)",
+    "week": "GPS Week",
+    "lat": "Latitude (deg)",
+    "lon": "Longitude (deg)",
+    "h": "Ellipsoid Height (m)",
+    "roll": "Roll (deg)",
+    "pitch": "Pitch (deg)",
+    "heading": "Heading (deg)",
+    "ve": "East Velocity (m/s)",
+    "vn": "North Velocity (m/s)",
 }
 _REFERENCE_COLUMNS = ("t", "lat_deg", "lon_deg", "height_m", "roll_deg", "pitch_deg", "yaw_deg")
 _HEADING_CHECK_SPEED_MPS = 2.0
@@ -63,8 +70,11 @@ def _check_heading(yaw_rad: np.ndarray, ve: np.ndarray, vn: np.ndarray, path: Pa
         return
     diff = np.degrees(np.abs(wrap_angle(yaw_rad[moving] - np.arctan2(vn[moving], ve[moving]))))
     if np.median(diff) > _HEADING_CHECK_MAX_DEG:
-        raise DataError(f"heading disagrees with the velocity direction by a median "
-                        f"{np.median(diff):.1f} deg; expected heading clockwise from north", path)
+        raise DataError(
+            f"heading disagrees with the velocity direction by a median "
+            f"{np.median(diff):.1f} deg; expected heading clockwise from north",
+            path,
+        )
 
 
 def read_trajectory(path: str | Path) -> Trajectory:
@@ -93,14 +103,26 @@ def read_trajectory(path: str | Path) -> Trajectory:
         lat, lon, h = c["lat"], c["lon"], c["h"]
         roll, pitch = np.radians(c["roll"]), -np.radians(c["pitch"])
     else:
-        raise DataError("unknown trajectory layout: expected the reference.csv columns "
-                        f"({','.join(_REFERENCE_COLUMNS)}) or {', '.join(_NED_COLUMNS.values())}",
-                        path, row=1)
+        raise DataError(
+            "unknown trajectory layout: expected the reference.csv columns "
+            f"({','.join(_REFERENCE_COLUMNS)}) or {', '.join(_NED_COLUMNS.values())}",
+            path,
+            row=1,
+        )
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
-        raise DataError(f"time does not increase ({t[bad[0]]!r} then {t[bad[0] + 1]!r})", path,
-                        row=int(bad[0]) + 3)
+        raise DataError(
+            f"time does not increase ({t[bad[0]]!r} then {t[bad[0] + 1]!r})", path, row=int(bad[0]) + 3
+        )
     if t.size < 4:
         raise DataError(f"a trajectory needs at least 4 rows, got {t.size}", path)
-    return Trajectory(t_gps_s=t, lat_deg=lat, lon_deg=lon, height_m=h, roll_rad=roll, pitch_rad=pitch,
-                      yaw_rad=yaw, source=path)
+    return Trajectory(
+        t_gps_s=t,
+        lat_deg=lat,
+        lon_deg=lon,
+        height_m=h,
+        roll_rad=roll,
+        pitch_rad=pitch,
+        yaw_rad=yaw,
+        source=path,
+    )

@@ -65,8 +65,9 @@ class Buildings:
         if h.shape != (n,):
             raise DataError(f"Buildings.height_m must have shape ({n},), got {h.shape}")
         if sid.shape != (n,) or not np.issubdtype(sid.dtype, np.integer):
-            raise DataError(f"Buildings.seed_id must be an integer array of shape ({n},), got "
-                            f"{sid.dtype} {sid.shape}")
+            raise DataError(
+                f"Buildings.seed_id must be an integer array of shape ({n},), got {sid.dtype} {sid.shape}"
+            )
         _check_finite("Buildings.footprint_enu_m", fp)
         _check_finite("Buildings.height_m", h)
         bad = np.flatnonzero(h <= 0)
@@ -77,8 +78,10 @@ class Buildings:
         turn = edge[:, :, 0] * nxt[:, :, 1] - edge[:, :, 1] * nxt[:, :, 0]
         bad = np.flatnonzero(~np.all(turn > 0, axis=1))
         if bad.size:
-            raise DataError(f"building {bad[0]} footprint is not convex and counter-clockwise seen from "
-                            f"above: {fp[bad[0]].tolist()}")
+            raise DataError(
+                f"building {bad[0]} footprint is not convex and counter-clockwise seen from "
+                f"above: {fp[bad[0]].tolist()}"
+            )
 
 
 @dataclass(frozen=True)
@@ -115,8 +118,15 @@ class Facades:
     def check(self) -> None:
         """Raise :class:`~dr_fg.errors.DataError` on bad shapes, non-finite values or empty walls."""
         f = len(self)
-        shapes = {"corners_enu_m": (f, 4, 3), "normal_enu": (f, 3), "origin_enu_m": (f, 3),
-                  "u_axis": (f, 3), "width_m": (f,), "height_m": (f,), "building_index": (f,)}
+        shapes = {
+            "corners_enu_m": (f, 4, 3),
+            "normal_enu": (f, 3),
+            "origin_enu_m": (f, 3),
+            "u_axis": (f, 3),
+            "width_m": (f,),
+            "height_m": (f,),
+            "building_index": (f,),
+        }
         for name, shape in shapes.items():
             a = np.asarray(getattr(self, name))
             if a.shape != shape:
@@ -203,8 +213,15 @@ def facades(b: Buildings) -> Facades:
     bl = np.column_stack([start, zeros])
     br = np.column_stack([end, zeros])
     corners = np.stack([bl, br, br + np.outer(height, [0, 0, 1]), bl + np.outer(height, [0, 0, 1])], axis=1)
-    return Facades(corners_enu_m=corners, normal_enu=normal, origin_enu_m=bl, u_axis=u_axis,
-                   width_m=width, height_m=height, building_index=np.repeat(np.arange(n_b), 4))
+    return Facades(
+        corners_enu_m=corners,
+        normal_enu=normal,
+        origin_enu_m=bl,
+        u_axis=u_axis,
+        width_m=width,
+        height_m=height,
+        building_index=np.repeat(np.arange(n_b), 4),
+    )
 
 
 def roof_polygons(b: Buildings) -> np.ndarray:
@@ -252,8 +269,12 @@ def resample_road(road: Road, step_m: float) -> RouteSamples:
 
     ahead, behind = at(np.minimum(s + 1.0, s_vert[-1])), at(np.maximum(s - 1.0, 0.0))
     d = ahead - behind
-    return RouteSamples(s_m=s, p_enu_m=at(s), tangent_enu=d / np.linalg.norm(d, axis=1)[:, None],
-                        half_width_m=0.5 * np.interp(s, s_vert, w))
+    return RouteSamples(
+        s_m=s,
+        p_enu_m=at(s),
+        tangent_enu=d / np.linalg.norm(d, axis=1)[:, None],
+        half_width_m=0.5 * np.interp(s, s_vert, w),
+    )
 
 
 def _corner_zones(smp: RouteSamples, margin_m: np.ndarray) -> np.ndarray:
@@ -276,8 +297,9 @@ def _corner_zones(smp: RouteSamples, margin_m: np.ndarray) -> np.ndarray:
     return np.column_stack([centre - half, centre + half])
 
 
-def _block_intervals(s_total_m: float, zones: np.ndarray, length_range, gap_range,
-                     rng: np.random.Generator) -> np.ndarray:
+def _block_intervals(
+    s_total_m: float, zones: np.ndarray, length_range, gap_range, rng: np.random.Generator
+) -> np.ndarray:
     """Arc-length intervals (B, 2) of blocks along one side, with gaps and none inside a corner zone."""
     out = []
     s = rng.uniform(0.0, gap_range[1])
@@ -305,8 +327,16 @@ def _in_block_frame(p_m, clear_m, o, t, n, length):
     return y, np.sqrt(np.maximum(clear_m**2 - beyond**2, 0.0))
 
 
-def _place(smp: RouteSamples, tree: cKDTree, clear_m: np.ndarray, iv: np.ndarray, side: np.ndarray,
-           bounds: np.ndarray, depth_m: np.ndarray, depth_min_m: float):
+def _place(
+    smp: RouteSamples,
+    tree: cKDTree,
+    clear_m: np.ndarray,
+    iv: np.ndarray,
+    side: np.ndarray,
+    bounds: np.ndarray,
+    depth_m: np.ndarray,
+    depth_min_m: float,
+):
     """Fit one rectangle per block interval against the whole route.
 
     The block's front runs along the chord of its interval, set back so that every route sample of the
@@ -461,8 +491,12 @@ def lay_buildings_along(
     if c.ndim != 2 or c.shape[1] != 2 or c.shape[0] < 2:
         raise DataError(f"centreline_enu_m must have shape (M >= 2, 2), got {c.shape}")
     w = np.broadcast_to(np.asarray(street_width_m, dtype=float), (c.shape[0],))
-    for name, rg in (("height_range_m", height_range_m), ("block_length_range_m", block_length_range_m),
-                     ("depth_range_m", depth_range_m), ("gap_range_m", gap_range_m)):
+    for name, rg in (
+        ("height_range_m", height_range_m),
+        ("block_length_range_m", block_length_range_m),
+        ("depth_range_m", depth_range_m),
+        ("gap_range_m", gap_range_m),
+    ):
         if len(rg) != 2 or not (0 < rg[0] <= rg[1]) or not np.all(np.isfinite(rg)):
             raise DataError(f"{name} must be (min, max) with 0 < min <= max, got {rg!r}")
     if not (sidewalk_m >= 0) or not (cross_street_m >= 0):
@@ -489,10 +523,12 @@ def lay_buildings_along(
             ivs.append(iv)
             sides.append(np.full(len(iv), side))
             bounds.append(np.tile([first, first + len(st.s_m) - 1], (len(iv), 1)))
-    smp = RouteSamples(s_m=np.concatenate([st.s_m + o for st, o in zip(streets, offsets, strict=True)]),
-                       p_enu_m=np.concatenate([st.p_enu_m for st in streets]),
-                       tangent_enu=np.concatenate([st.tangent_enu for st in streets]),
-                       half_width_m=np.concatenate([st.half_width_m for st in streets]))
+    smp = RouteSamples(
+        s_m=np.concatenate([st.s_m + o for st, o in zip(streets, offsets, strict=True)]),
+        p_enu_m=np.concatenate([st.p_enu_m for st in streets]),
+        tangent_enu=np.concatenate([st.tangent_enu for st in streets]),
+        half_width_m=np.concatenate([st.half_width_m for st in streets]),
+    )
     clear = smp.half_width_m + sidewalk_m
     tree = cKDTree(smp.p_enu_m)
     iv, side, bounds = np.concatenate(ivs), np.concatenate(sides), np.concatenate(bounds)

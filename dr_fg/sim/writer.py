@@ -64,15 +64,23 @@ def _dataset_toml(sim: SimulatedDrive) -> dict:
     doc = {
         "format": FORMAT,
         "name": sc.drive_name,
-        "origin": {"lat_deg": sim.origin.lat_deg, "lon_deg": sim.origin.lon_deg,
-                   "height_m": sim.origin.height_m},
+        "origin": {
+            "lat_deg": sim.origin.lat_deg,
+            "lon_deg": sim.origin.lon_deg,
+            "height_m": sim.origin.height_m,
+        },
         "gnss": {"antenna_lever_arm_m": [float(v) for v in sc.gnss.antenna_lever_arm_m]},
     }
     if sim.camera is not None:
         c = as_calibrated(sc.camera, sim.camera.calibration)
         doc["camera"] = {
-            "model": "pinhole-radtan", "width": int(c.width), "height": int(c.height), "fx": float(c.fx),
-            "fy": float(c.fy), "cx": float(c.cx), "cy": float(c.cy),
+            "model": "pinhole-radtan",
+            "width": int(c.width),
+            "height": int(c.height),
+            "fx": float(c.fx),
+            "fy": float(c.fy),
+            "cx": float(c.cx),
+            "cy": float(c.cy),
             "distortion": [float(v) for v in c.distortion],
             "T_body_camera": [[float(v) for v in row] for row in c.T_body_camera],
         }
@@ -83,10 +91,23 @@ def _write_reference(path: Path, sim: SimulatedDrive) -> None:
     m = sim.motion
     lat, lon, h = enu_to_lla(m.p_enu_m, sim.origin)
     yaw_deg = np.degrees(wrap_angle(m.yaw_rad))
-    _write_csv(path, "t,lat_deg,lon_deg,height_m,roll_deg,pitch_deg,yaw_deg,ve_mps,vn_mps,vu_mps",
-               [sim.t0_gps_s + m.t_s, lat, lon, h, np.degrees(m.roll_rad), np.degrees(m.pitch_rad), yaw_deg,
-                m.v_enu_mps[:, 0], m.v_enu_mps[:, 1], m.v_enu_mps[:, 2]],
-               ["%.3f", "%.10f", "%.10f", "%.4f", "%.6f", "%.6f", "%.6f", "%.5f", "%.5f", "%.5f"])
+    _write_csv(
+        path,
+        "t,lat_deg,lon_deg,height_m,roll_deg,pitch_deg,yaw_deg,ve_mps,vn_mps,vu_mps",
+        [
+            sim.t0_gps_s + m.t_s,
+            lat,
+            lon,
+            h,
+            np.degrees(m.roll_rad),
+            np.degrees(m.pitch_rad),
+            yaw_deg,
+            m.v_enu_mps[:, 0],
+            m.v_enu_mps[:, 1],
+            m.v_enu_mps[:, 2],
+        ],
+        ["%.3f", "%.10f", "%.10f", "%.4f", "%.6f", "%.6f", "%.6f", "%.5f", "%.5f", "%.5f"],
+    )
 
 
 # Rendering workers: one Renderer per process, built once by the pool initializer.
@@ -101,8 +122,9 @@ def _init_worker(world: World, track: CameraTrack, seed: int, folder: str) -> No
 
 def _render_one(i: int) -> None:
     track = _WORKER["track"]
-    img = _WORKER["renderer"].render(track.R_enu_camera[i], track.p_enu_camera_m[i], i,
-                                     float(track.exposure_gain[i]))
+    img = _WORKER["renderer"].render(
+        track.R_enu_camera[i], track.p_enu_camera_m[i], i, float(track.exposure_gain[i])
+    )
     ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
     if not ok:
         raise RuntimeError(f"PNG encoding of frame {i} failed")
@@ -127,8 +149,9 @@ def render_frames(folder: Path, world: World, track: CameraTrack, seed: int, pro
             _WORKER.clear()
         return
     # forkserver: workers start from a clean process (no inherited threads), not a copy of the caller.
-    ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
-                                      else "spawn")
+    ctx = multiprocessing.get_context(
+        "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    )
     with ctx.Pool(procs, initializer=_init_worker, initargs=(world, track, seed, str(folder))) as pool:
         for _ in pool.imap_unordered(_render_one, range(n), chunksize=8):
             pass
@@ -137,37 +160,78 @@ def render_frames(folder: Path, world: World, track: CameraTrack, seed: int, pro
 def _truth_files(folder: Path, sim: SimulatedDrive) -> None:
     folder.mkdir()
     b = sim.world.buildings
-    write_json(folder / "buildings.json", {
-        "frame": "ENU of dataset.toml's origin, ground at u = 0; footprints counter-clockwise from above",
-        "footprint_enu_m": b.footprint_enu_m, "height_m": b.height_m, "seed_id": b.seed_id,
-        "road_centreline_enu_m": sim.world.road.centreline_enu_m, "road_width_m": sim.world.road.width_m,
-    })
+    write_json(
+        folder / "buildings.json",
+        {
+            "frame": "ENU of dataset.toml's origin, ground at u = 0; footprints counter-clockwise from above",
+            "footprint_enu_m": b.footprint_enu_m,
+            "height_m": b.height_m,
+            "seed_id": b.seed_id,
+            "road_centreline_enu_m": sim.world.road.centreline_enu_m,
+            "road_width_m": sim.world.road.width_m,
+        },
+    )
     g = sim.gnss_truth
-    write_npz(folder / "gnss_truth.npz", {
-        "t_gps_s": g.t_gps_s, "prn": g.prn, "path_class": g.path_class, "tracked": g.tracked,
-        "reflector": g.reflector, "excess_path_m": g.excess_path_m, "elevation_rad": g.elevation_rad,
-        "azimuth_rad": g.azimuth_rad, "range_m": g.range_m, "range_rate_mps": g.range_rate_mps,
-        "prr_mps": g.prr_mps, "doppler_outlier": g.doppler_outlier, "cn0_dbhz": g.cn0_dbhz,
-        "clock_bias_s": g.clock_bias_s, "clock_drift": g.clock_drift, "clock_drift_slope": sim.clock.slope,
-    })
+    write_npz(
+        folder / "gnss_truth.npz",
+        {
+            "t_gps_s": g.t_gps_s,
+            "prn": g.prn,
+            "path_class": g.path_class,
+            "tracked": g.tracked,
+            "reflector": g.reflector,
+            "excess_path_m": g.excess_path_m,
+            "elevation_rad": g.elevation_rad,
+            "azimuth_rad": g.azimuth_rad,
+            "range_m": g.range_m,
+            "range_rate_mps": g.range_rate_mps,
+            "prr_mps": g.prr_mps,
+            "doppler_outlier": g.doppler_outlier,
+            "cn0_dbhz": g.cn0_dbhz,
+            "clock_bias_s": g.clock_bias_s,
+            "clock_drift": g.clock_drift,
+            "clock_drift_slope": sim.clock.slope,
+        },
+    )
     ct = sim.can_truth
-    write_npz(folder / "sensors.npz", {
-        "t_gps_s": sim.can.t_s, "gyro_bias_radps": ct.gyro_bias_radps, "speed_mps": ct.speed_mps,
-        "yaw_rate_radps": ct.yaw_rate_radps,
-    })
+    write_npz(
+        folder / "sensors.npz",
+        {
+            "t_gps_s": sim.can.t_s,
+            "gyro_bias_radps": ct.gyro_bias_radps,
+            "speed_mps": ct.speed_mps,
+            "yaw_rate_radps": ct.yaw_rate_radps,
+        },
+    )
     bias = np.degrees(ct.gyro_bias_radps)
-    camera = {} if sim.camera is None else {"camera": {
-        "rendered_fx_px": sim.camera.calibration.fx, "rendered_fy_px": sim.camera.calibration.fy,
-        "focal_error": sim.scenario.camera.focal_error}}
-    write_json(folder / "sensors.json", {
-        **camera,
-        "wheel_scale": ct.wheel_scale,
-        "gyro_scale_error": sim.scenario.can.gyro_scale_error,
-        "gyro_bias_degps": {"start": bias[0], "end": bias[-1], "mean": bias.mean(), "min": bias.min(),
-                            "max": bias.max()},
-        "clock_drift_mps": {"start": C_MPS * g.clock_drift[0], "end": C_MPS * g.clock_drift[-1]},
-        "gnss": gnss_statistics(sim),
-    })
+    camera = (
+        {}
+        if sim.camera is None
+        else {
+            "camera": {
+                "rendered_fx_px": sim.camera.calibration.fx,
+                "rendered_fy_px": sim.camera.calibration.fy,
+                "focal_error": sim.scenario.camera.focal_error,
+            }
+        }
+    )
+    write_json(
+        folder / "sensors.json",
+        {
+            **camera,
+            "wheel_scale": ct.wheel_scale,
+            "gyro_scale_error": sim.scenario.can.gyro_scale_error,
+            "gyro_bias_degps": {
+                "start": bias[0],
+                "end": bias[-1],
+                "mean": bias.mean(),
+                "min": bias.min(),
+                "max": bias.max(),
+            },
+            "clock_drift_mps": {"start": C_MPS * g.clock_drift[0], "end": C_MPS * g.clock_drift[-1]},
+            "gnss": gnss_statistics(sim),
+        },
+    )
     write_toml(folder / "scenario.toml", sim.scenario.as_dict())
 
 
@@ -196,18 +260,28 @@ def _write_contents(folder: Path, sim: SimulatedDrive) -> None:
     (folder / "gnss").mkdir()
     # The drive's own start as the files' date keeps same-seed drives byte-identical.
     created = datetime(1980, 1, 6, tzinfo=UTC) + timedelta(seconds=float(sim.t0_gps_s))
-    write_obs(folder / "gnss" / "obs.rnx", sim.gnss, marker_name=sim.scenario.drive_name, moving=True,
-              created=created)
+    write_obs(
+        folder / "gnss" / "obs.rnx",
+        sim.gnss,
+        marker_name=sim.scenario.drive_name,
+        moving=True,
+        created=created,
+    )
     write_nav(folder / "gnss" / "nav.rnx", sim.ephemerides, created=created)
     can = sim.can
-    _write_csv(folder / "can.csv", "t,wheel_speed_mps,yaw_rate_radps",
-               [can.t_s, can.wheel_speed_mps, can.yaw_rate_radps], ["%.3f", "%.6f", "%.8f"])
+    _write_csv(
+        folder / "can.csv",
+        "t,wheel_speed_mps,yaw_rate_radps",
+        [can.t_s, can.wheel_speed_mps, can.yaw_rate_radps],
+        ["%.3f", "%.6f", "%.8f"],
+    )
     _write_reference(folder / "reference.csv", sim)
     if sim.camera is not None:
         cam_dir = folder / "camera"
         cam_dir.mkdir()
         (cam_dir / "frames.csv").write_text(
-            "t,file\n" + "".join(f"{t:.6f},{frame_file(i)}\n" for i, t in enumerate(sim.camera.t_gps_s)))
+            "t,file\n" + "".join(f"{t:.6f},{frame_file(i)}\n" for i, t in enumerate(sim.camera.t_gps_s))
+        )
         render_frames(cam_dir, sim.world, sim.camera, sim.scenario.seed, sim.scenario.camera.processes)
     _truth_files(folder / "truth", sim)
 

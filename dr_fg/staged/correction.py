@@ -227,8 +227,13 @@ def correct_heading(
             )
     crab = removed_crab_rad(traj, cfg)
     block_of_pose, block_t0, offset, n_fixes, n_out, n_gated = block_offsets(
-        traj, fixes, cfg.window_s, initial_offset_rad, crab,
-        cfg.outlier_gate_deg if cfg.gate_outliers else None, cfg.outlier_gate_growth_degps,
+        traj,
+        fixes,
+        cfg.window_s,
+        initial_offset_rad,
+        crab,
+        cfg.outlier_gate_deg if cfg.gate_outliers else None,
+        cfg.outlier_gate_growth_degps,
     )
     delta = offset[block_of_pose]
     Rz = rot_zyx(delta, 0.0, 0.0)
