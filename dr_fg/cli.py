@@ -142,7 +142,7 @@ def _parse_methods(text: str) -> tuple[str, ...]:
     return names
 
 
-def _config_values(path: Path | None) -> dict:
+def config_values(path: Path | None) -> dict:
     """Run settings from a TOML file: RunConfig fields at the top level, or a run.toml's [config]."""
     import tomllib
 
@@ -172,7 +172,7 @@ def _run(
     from dr_fg.errors import ConfigError
     from dr_fg.pipeline import METHODS, Pipeline, RunConfig
 
-    values = _config_values(config_file)
+    values = config_values(config_file)
     if methods is not None:
         values["methods"] = methods
     values.setdefault("methods", tuple(METHODS))

@@ -80,10 +80,13 @@ class RunConfig(BaseModel):
 
 @dataclass(frozen=True)
 class Calibration:
-    """Wheel-scale and gyro-bias series at the CAN times, with where they came from."""
+    """Wheel-scale, gyro-bias and gyro scale-correction series at the CAN times, with where they came
+    from: ``true speed = wheel_scale * wheel speed``, ``true rate = (1 + gyro_scale_correction) *
+    (yaw rate - gyro_bias_radps)``."""
 
     wheel_scale: np.ndarray
     gyro_bias_radps: np.ndarray
+    gyro_scale_correction: np.ndarray
     diagnostics: dict
 
 
@@ -120,7 +123,7 @@ class RunContext:
         cal = self.calibration()
         return (
             self.drive.can.wheel_speed_mps * cal.wheel_scale,
-            self.drive.can.yaw_rate_radps - cal.gyro_bias_radps,
+            (1.0 + cal.gyro_scale_correction) * (self.drive.can.yaw_rate_radps - cal.gyro_bias_radps),
         )
 
     def tc(self) -> TcHeadingResult:
@@ -193,15 +196,19 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
         min_n = config.gyro_bias.innovation_min_samples
         start = _start_value(config, bias_fit.bias_online, bias_fit.n_used_online, min_n, 0.0)
         bias = bias_fit.bias_at(can.t_s, start)
+        k_start = _start_value(config, bias_fit.scale_correction_online, bias_fit.n_used_online, min_n, 0.0)
+        gyro_scale = bias_fit.scale_correction_at(can.t_s, k_start)
         diagnostics["gyro_bias_radps"] = float(bias_fit.bias_radps)
         diagnostics["gyro_bias_sigma_radps"] = float(bias_fit.sigma_radps)
+        diagnostics["gyro_scale_correction"] = float(gyro_scale[-1])
+        diagnostics["gyro_scale_correction_sigma"] = float(bias_fit.scale_correction_sigma)
         diagnostics["gyro_bias_samples"] = bias_fit.n_used
         diagnostics["gyro_bias_standstill_samples"] = bias_fit.n_standstill
         diagnostics["gyro_bias_rejected"] = bias_fit.n_rejected
     except DataError as err:
-        bias = np.zeros_like(can.t_s)
+        bias, gyro_scale = np.zeros_like(can.t_s), np.zeros_like(can.t_s)
         diagnostics["gyro_bias_radps"] = f"not calibrated: {err}"
-    return Calibration(scale, bias, diagnostics)
+    return Calibration(scale, bias, gyro_scale, diagnostics)
 
 
 def _start_value(
@@ -313,6 +320,7 @@ def _method_imu_gps_tc(ctx: RunContext) -> staged.MethodResult:
         yaw0_rad=0.0,
         scale=cal.wheel_scale,
         bias_radps=cal.gyro_bias_radps,
+        gyro_scale_correction=cal.gyro_scale_correction,
     )
     return staged.imu_gps_tc(
         can.t_s,
@@ -323,6 +331,7 @@ def _method_imu_gps_tc(ctx: RunContext) -> staged.MethodResult:
         yaw0_rad=_start_yaw(ctx, rel, tc.fixes()),
         scale=cal.wheel_scale,
         bias_radps=cal.gyro_bias_radps,
+        gyro_scale_correction=cal.gyro_scale_correction,
         config=ctx.config.correction,
     )
 
@@ -457,6 +466,7 @@ def run_arrays(ctx: RunContext) -> dict[str, dict[str, np.ndarray]]:
             "t_s": ctx.t_can_s,
             "wheel_scale": cal.wheel_scale,
             "gyro_bias_radps": cal.gyro_bias_radps,
+            "gyro_scale_correction": cal.gyro_scale_correction,
         }
     if "vo" in ctx._cache:
         res = ctx.vo()

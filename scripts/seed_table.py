@@ -5,7 +5,9 @@ and reused), runs every method through the run pipeline and prints a Markdown ta
 heading RMS per method and seed, their means, ``joint / vo+gps-tc`` and ``vo+gps-tc / vo+gps`` per seed,
 and the TC heading's availability on the epochs with 1-3 visible satellites.
 
-    python scripts/seed_table.py --seeds 0,1,2,3,4 [--drives DIR] [--out DIR]
+    python scripts/seed_table.py --seeds 0,1,2,3,4 [--drives DIR] [--out DIR] [--config FILE.toml]
+
+``--config`` takes run settings as ``dr-fg run --config`` does (RunConfig fields in TOML).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dr_fg.cli import config_values
 from dr_fg.io import cache_dir
 from dr_fg.pipeline import METHODS, Pipeline, RunConfig
 from dr_fg.sim import simulate
@@ -44,7 +47,9 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds")
     ap.add_argument("--drives", type=Path, default=cache_dir() / "seed-table", help="simulated drives")
     ap.add_argument("--out", type=Path, default=None, help="results folders (default: a temporary one)")
+    ap.add_argument("--config", type=Path, default=None, help="run settings (TOML), as dr-fg run --config")
     args = ap.parse_args()
+    settings = {**config_values(args.config), "methods": tuple(METHODS)}
     seeds = [int(s) for s in args.seeds.split(",")]
     methods = tuple(METHODS)
     out_root = args.out or Path(tempfile.mkdtemp(prefix="dr-fg-seeds-"))
@@ -53,7 +58,7 @@ def main() -> None:
     avail = np.full(len(seeds), np.nan)
     for i, seed in enumerate(seeds):
         path = drive_for(args.scenario, seed, args.drives)
-        run = Pipeline(path, RunConfig.build(methods=methods)).run(out_root / f"seed{seed}")
+        run = Pipeline(path, RunConfig.build(**settings)).run(out_root / f"seed{seed}")
         for j, m in enumerate(methods):
             err[i, j] = run.metrics["methods"][m]["error_per_100m_m"]
             head[i, j] = run.metrics["methods"][m]["heading_rms_deg"]

@@ -61,6 +61,31 @@ def test_open_sky_calibration_recovers_the_simulated_sensor_errors(open_sky, ope
     assert m["heading_rms_deg"] < 1.0
 
 
+def test_a_gyro_scale_error_is_calibrated_away(tmp_path):
+    """The open-sky drive with its yaw rate 2 % off in scale: with ``[gyro_bias] scale_prior_sigma``
+    set, the calibration's scale correction comes out within 0.2 % of -0.02 / 1.02 and ``imu+gps-tc``
+    stays as good as with an exact gyro; with the bias alone (the default, the paper's calibration)
+    each corner turns the heading by 2 % of it."""
+    drive = simulate(
+        "open-sky", tmp_path / "drive", seed=2, length_m=300.0, camera=False, gyro_scale_error=0.02
+    )
+    truth = json.loads((drive / "truth" / "sensors.json").read_text())
+    assert truth["gyro_scale_error"] == 0.02
+    runs = {
+        name: Pipeline(drive, RunConfig.model_validate({"methods": ["imu+gps-tc"], **over})).run(
+            tmp_path / name
+        )
+        for name, over in (("scale", {"gyro_bias": {"scale_prior_sigma": 0.02}}), ("bias-only", {}))
+    }
+    cal = runs["scale"].metrics["calibration"]
+    assert cal["gyro_scale_correction"] == pytest.approx(1.0 / 1.02 - 1.0, abs=2e-3)
+    assert np.degrees(cal["gyro_bias_radps"]) == pytest.approx(truth["gyro_bias_degps"]["mean"], abs=0.05)
+    err = {name: run.metrics["methods"]["imu+gps-tc"] for name, run in runs.items()}
+    assert err["scale"]["error_per_100m_m"] < 0.1  # measured 0.032
+    assert err["bias-only"]["error_per_100m_m"] > 5 * err["scale"]["error_per_100m_m"]  # measured 0.77
+    assert err["bias-only"]["heading_rms_deg"] > 5 * err["scale"]["heading_rms_deg"]
+
+
 def test_unknown_method_and_missing_camera_are_config_errors(open_sky, tmp_path):
     from dr_fg.errors import ConfigError
 
@@ -94,8 +119,15 @@ def test_calibration_before_its_first_estimate(open_sky):
     speed, heading = np.where(use, v.speed_mps, np.nan), np.where(use, v.heading_rad, np.nan)
     can = drive.can
     scale_fit = fit_wheel_scale(can.t_s, can.wheel_speed_mps, v.t_gps_s, speed, config=config.wheel_scale)
-    bias_fit = fit_gyro_bias(can.t_s, can.yaw_rate_radps, v.t_gps_s, heading, ref_speed_mps=speed,
-                             wheel_speed_mps=can.wheel_speed_mps, config=config.gyro_bias)
+    bias_fit = fit_gyro_bias(
+        can.t_s,
+        can.yaw_rate_radps,
+        v.t_gps_s,
+        heading,
+        ref_speed_mps=speed,
+        wheel_speed_mps=can.wheel_speed_mps,
+        config=config.gyro_bias,
+    )
 
     def nth_estimate(online: np.ndarray, n_used: np.ndarray, n: int) -> float:
         i = np.flatnonzero(np.isfinite(online) & (n_used >= n))[0]

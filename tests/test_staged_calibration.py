@@ -17,6 +17,7 @@ from dr_fg.staged.calibration import (
     fit_wheel_scale,
     trailing_median_outliers,
 )
+from dr_fg.staged.dead_reckoning import gyro_heading_at
 from dr_fg.staged.gyro_bias import standstill_mask
 
 
@@ -67,8 +68,9 @@ def test_trailing_median_flags_isolated_outliers_and_thin_windows():
     assert flags.tolist() == [True, True, False, False, False, False, True, False, False, False]
 
 
-def synthetic_heading(seed, bias, gap, gyro_noise_radps=0.002):
-    """Gyro at 100 Hz with bias and noise; a Doppler heading at 5 Hz with noise, spikes and a gap."""
+def synthetic_heading(seed, bias, gap, gyro_noise_radps=0.002, scale_correction=0.0):
+    """Gyro at 100 Hz with bias, noise and a scale error (``true = (1 + scale_correction) (gyro -
+    bias)``); a Doppler heading at 5 Hz with noise, spikes and a gap."""
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, 200.0, 0.01)
     rate = 0.15 * np.sin(2 * np.pi * t / 45.0)
@@ -79,7 +81,7 @@ def synthetic_heading(seed, bias, gap, gyro_noise_radps=0.002):
     spikes = rng.choice(t_ref.size, 8, replace=False)
     ref[spikes] = wrap_angle(ref[spikes] + np.radians(rng.uniform(8.0, 30.0, 8)))
     ref[(t_ref > 60.0) & (t_ref < 60.0 + gap)] = np.nan
-    gyro = rate + bias + rng.normal(0.0, gyro_noise_radps, t.size)
+    gyro = rate / (1.0 + scale_correction) + bias + rng.normal(0.0, gyro_noise_radps, t.size)
     return t, gyro, t_ref, ref, speed, spikes
 
 
@@ -100,6 +102,109 @@ def test_gyro_bias_is_recovered_across_a_long_gap():
     assert fit.bias_online[-1] == fit.bias_radps
     assert np.nanmax(np.abs(fit.bias_online[t_ref > 30.0] - 0.12)) < 2e-3
     assert fit.bias_at([-5.0])[0] == 0.0
+
+
+WITH_SCALE = GyroBiasConfig(scale_prior_sigma=0.02)
+"""The gyro fit with its scale correction (a 2 % prior); the default fits the bias alone."""
+
+
+def test_gyro_scale_correction_is_recovered_and_the_bias_with_it():
+    """A gyro 2 % slow in scale through +-60 deg swings of heading: the three-unknown fit recovers the
+    scale correction and the bias; the bias-only fit (the paper's) cannot explain the swings."""
+    t, gyro, t_ref, ref, speed, spikes = synthetic_heading(4, bias=0.01, gap=0.0, scale_correction=0.02)
+    fit = fit_gyro_bias(t, gyro, t_ref, ref, ref_speed_mps=speed, config=WITH_SCALE)
+    assert fit.scale_correction == pytest.approx(0.02, abs=1e-3)
+    assert abs(fit.scale_correction - 0.02) < 4 * fit.scale_correction_sigma
+    assert fit.bias_radps == pytest.approx(0.01, abs=1e-4)
+    assert fit.residual_rms_rad == pytest.approx(np.radians(0.5), rel=0.2)
+    assert not fit.screening.accepted[spikes].any()
+    plain = fit_gyro_bias(t, gyro, t_ref, ref, ref_speed_mps=speed)  # the default: the paper's
+    assert plain.scale_correction == 0.0 and plain.scale_correction_sigma == 0.0
+    assert plain.residual_rms_rad > 1.5 * fit.residual_rms_rad
+    # the calibrated gyro heading follows the reference: the model's own reconstruction
+    k, b = fit.scale_correction_at(t), fit.bias_at(t)
+    h = gyro_heading_at(t, gyro, t_ref, bias_radps=fit.bias_radps, gyro_scale_correction=fit.scale_correction)
+    h_anchor = np.interp(fit.t_anchor_s, t_ref, h)
+    err = wrap_angle(fit.heading0_rad + h - h_anchor - ref)[fit.screening.accepted]
+    assert np.degrees(np.sqrt(np.mean(err**2))) < 0.6
+    # online: reported once its sigma is at most max_scale_sigma, within 3 sigma of the truth after
+    cfg = WITH_SCALE
+    known = np.isfinite(fit.scale_correction_online)
+    assert known[-1] and not known[0]
+    assert np.all(np.abs(fit.scale_correction_online[known] - 0.02) < 3 * cfg.max_scale_sigma)
+    assert k[0] == 0.0 and b[-1] == fit.bias_radps
+
+
+def test_gyro_scale_correction_online_is_the_least_squares_so_far():
+    """Independent reference: at a few reference times the online (h0, b, k) is the weighted linear
+    least squares, with numpy, of the accepted headings so far against (1, -t, turned angle), the
+    turned angle integrating the rate less the bias-only fit's online bias, with both priors."""
+    t, gyro, t_ref, ref, speed, _ = synthetic_heading(5, bias=-0.02, gap=0.0, scale_correction=-0.015)
+    cfg = WITH_SCALE
+    fit = fit_gyro_bias(t, gyro, t_ref, ref, ref_speed_mps=speed, config=cfg)
+    first = fit_gyro_bias(t, gyro, t_ref, ref, ref_speed_mps=speed)
+    known = np.flatnonzero(np.isfinite(first.bias_online))
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (gyro[1:] + gyro[:-1]) * np.diff(t))])
+    b1 = first.bias_at(t, first.bias_online[known[0]])
+    turned = np.interp(
+        t_ref, t, np.concatenate([[0.0], np.cumsum(0.5 * ((gyro - b1)[1:] + (gyro - b1)[:-1]) * np.diff(t))])
+    )
+    e = np.unwrap(wrap_angle(ref - np.interp(t_ref, t, cum))[fit.screening.accepted])
+    acc_idx = np.flatnonzero(fit.screening.accepted)
+    tau = t_ref - t_ref[0]
+    for j in (acc_idx[150], acc_idx[400], acc_idx[-1]):
+        use = acc_idx <= j
+        i = acc_idx[use]
+        sw = speed[i] / cfg.heading_sigma_mps
+        A = np.column_stack([np.ones(i.size), -tau[i], turned[i]]) * sw[:, None]
+        A = np.vstack(
+            [A, [0.0, 1.0 / cfg.bias_prior_sigma_radps, 0.0], [0.0, 0.0, 1.0 / cfg.scale_prior_sigma]]
+        )
+        y = np.concatenate([e[use] * sw, [0.0, 0.0]])
+        h0, b, k = np.linalg.lstsq(A, y, rcond=None)[0]
+        assert fit.scale_correction_online[j] == pytest.approx(k, abs=1e-9)
+        assert fit.bias_online[j] == pytest.approx(b, abs=1e-9)
+    assert fit.scale_correction == pytest.approx(-0.015, abs=1e-3)
+
+
+def test_gyro_scale_and_bias_mirror_with_the_drive():
+    """Invariance: the mirror image of a drive (every heading and rate negated) has the bias negated and
+    the same scale correction."""
+    t, gyro, t_ref, ref, speed, _ = synthetic_heading(6, bias=0.01, gap=0.0, scale_correction=0.01)
+    fit = fit_gyro_bias(t, gyro, t_ref, ref, ref_speed_mps=speed, config=WITH_SCALE)
+    mirror = fit_gyro_bias(t, -gyro, t_ref, wrap_angle(-ref), ref_speed_mps=speed, config=WITH_SCALE)
+    assert mirror.bias_radps == pytest.approx(-fit.bias_radps, abs=1e-9)
+    assert mirror.scale_correction == pytest.approx(fit.scale_correction, abs=1e-9)
+    assert np.array_equal(mirror.screening.accepted, fit.screening.accepted)
+
+
+def test_gyro_scale_is_not_applied_where_the_drive_does_not_show_it():
+    """Degenerate drives. Straight: the turned angle barely changes, the scale correction stays at its
+    prior's sigma and is never applied. A steady turn: a scale error looks like a bias; the online bias
+    comes from the bias-only pass until the two separate, and the scale is not applied."""
+    rng = np.random.default_rng(7)
+    t = np.arange(0.0, 120.0, 0.01)
+    t_ref = np.arange(0.1, 120.0, 0.2)
+    speed = np.full(t_ref.size, 10.0)
+    fits = []
+    for rate in (np.zeros(t.size), np.full(t.size, 0.1)):
+        yaw = 0.3 + np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * 0.01)])
+        ref = wrap_angle(np.interp(t_ref, t, yaw) + rng.normal(0.0, np.radians(0.3), t_ref.size))
+        gyro = rate / 1.02 + 0.005
+        fit = fit_gyro_bias(t, gyro, t_ref, ref, ref_speed_mps=speed, config=WITH_SCALE)
+        plain = fit_gyro_bias(t, gyro, t_ref, ref, ref_speed_mps=speed)
+        assert not np.isfinite(fit.scale_correction_online).any()
+        assert np.all(fit.scale_correction_at(t) == 0.0)
+        fits.append((fit, plain))
+    (straight, straight_plain), (turn, turn_plain) = fits
+    assert straight.scale_correction_sigma == pytest.approx(WITH_SCALE.scale_prior_sigma, rel=0.01)
+    assert straight.bias_radps == pytest.approx(0.005, abs=2e-6)
+    assert straight.bias_radps == pytest.approx(straight_plain.bias_radps, abs=1e-7)
+    # the steady turn: never separated (sigma NaN), the bias-only fit throughout, which absorbs the
+    # scale error into the bias: measured 0.1 / 1.02 + 0.005, true 0.1
+    assert np.isnan(turn.scale_correction_sigma) and turn.scale_correction == 0.0
+    assert np.array_equal(turn.bias_online, turn_plain.bias_online, equal_nan=True)
+    assert turn.bias_radps == pytest.approx(0.005 + 0.1 / 1.02 - 0.1, abs=2e-5)
 
 
 def test_heading_below_the_speed_gate_is_not_used():

@@ -10,7 +10,7 @@ from conftest import shared_path
 from dr_fg.errors import DataError
 from dr_fg.evaluate import evaluate_trajectory
 from dr_fg.frames import wrap_angle
-from dr_fg.staged.calibration import fit_gyro_bias, fit_wheel_scale
+from dr_fg.staged.calibration import GyroBiasConfig, fit_gyro_bias, fit_wheel_scale
 from dr_fg.staged.dead_reckoning import dead_reckon, gyro_heading_at, integrate_yaw_rate
 from dr_fg.trajectory import Trajectory
 
@@ -68,6 +68,28 @@ def test_gyro_heading_is_the_trapezoid_integral():
     assert q[2] == pytest.approx(0.05 * 9.0)
 
 
+def test_gyro_scale_correction_scales_the_bias_corrected_rate():
+    """Reduction: the calibrated rate (1 + k)(w - b) given as k and b, as (N,) series or scalars, is the
+    same dead reckoning and gyro heading as that rate given directly."""
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.005, 0.015, 500))
+    w = 0.2 * np.sin(t)
+    k, b = np.linspace(-0.02, 0.01, t.size), 0.003
+    calibrated = (1.0 + k) * (w - b)
+    pose = dict(p0_enu_m=(1.0, 2.0), yaw0_rad=0.4)
+    direct = dead_reckon(t, np.full(t.size, 5.0), calibrated, **pose)
+    split = dead_reckon(t, np.full(t.size, 5.0), w, bias_radps=b, gyro_scale_correction=k, **pose)
+    assert np.allclose(split.p_enu_m, direct.p_enu_m, atol=1e-12)
+    assert np.allclose(split.yaw_rad, direct.yaw_rad, atol=1e-12)
+    q = t[::37]
+    assert np.allclose(
+        gyro_heading_at(t, w, q, bias_radps=b, gyro_scale_correction=k), gyro_heading_at(t, calibrated, q)
+    )
+    assert np.allclose(
+        gyro_heading_at(t, w, q, gyro_scale_correction=0.02), 1.02 * gyro_heading_at(t, w, q), atol=1e-15
+    )
+
+
 def test_bad_can_raises():
     t = np.arange(5.0)
     with pytest.raises(DataError, match="do not increase"):
@@ -117,13 +139,32 @@ def test_smartloc_berlin_dead_reckoning_error_per_100m(smartloc):
 
 def test_smartloc_berlin_calibrated_dead_reckoning(smartloc):
     """Scale and bias fitted against the reference's own speed and course (smartLoc has no Doppler):
-    calibration takes the error per 100 m from ~12 m to ~1.6 m."""
+    calibration takes the error per 100 m from ~12 m to ~1.6 m. The gyro's optional scale correction
+    comes out -0.2 % (4 sigma by the fit's own weights); it leaves the heading's scatter about the
+    course as it was and costs the dead reckoning 10 %."""
     t, speed, rate, ref, yaw0, ref_speed = smartloc
     scale = fit_wheel_scale(t, speed, ref.t_s, ref_speed)
-    bias = fit_gyro_bias(t, rate, ref.t_s, ref.yaw_rad, ref_speed_mps=ref_speed)
     assert scale.scale == pytest.approx(0.989, abs=0.003)
-    assert bias.bias_radps == pytest.approx(1.0e-3, abs=1e-4)
-    dr = dead_reckon(
-        t, speed, rate, p0_enu_m=ref.p_enu_m[0], yaw0_rad=yaw0, scale=scale.scale, bias_radps=bias.bias_radps
-    )
-    assert evaluate_trajectory(dr, ref)["error_per_100m_m"] == pytest.approx(1.60, rel=0.05)
+
+    def dead_reckoning_error(config):
+        fit = fit_gyro_bias(t, rate, ref.t_s, ref.yaw_rad, ref_speed_mps=ref_speed, config=config)
+        dr = dead_reckon(
+            t,
+            speed,
+            rate,
+            p0_enu_m=ref.p_enu_m[0],
+            yaw0_rad=yaw0,
+            scale=scale.scale,
+            bias_radps=fit.bias_radps,
+            gyro_scale_correction=fit.scale_correction,
+        )
+        return fit, evaluate_trajectory(dr, ref)["error_per_100m_m"]
+
+    bias_only, error_bias_only = dead_reckoning_error(GyroBiasConfig())  # the default, the paper's
+    assert bias_only.bias_radps == pytest.approx(1.0e-3, abs=1e-4) and bias_only.scale_correction == 0.0
+    assert error_bias_only == pytest.approx(1.56, rel=0.05)
+    both, error_both = dead_reckoning_error(GyroBiasConfig(scale_prior_sigma=0.02))
+    assert both.bias_radps == pytest.approx(1.03e-3, abs=1e-4)
+    assert both.scale_correction == pytest.approx(-0.0020, abs=5e-4)
+    assert both.scale_correction_sigma < 0.001
+    assert error_both == pytest.approx(1.72, rel=0.05)

@@ -74,7 +74,10 @@ def staged(drive):
     scale = fit_wheel_scale(d["t_can"], d["wheel"], g.t_gps_s, d["conv_speed"])
     bias = fit_gyro_bias(d["t_can"], d["gyro"], g.t_gps_s, d["conv_heading"], ref_speed_mps=d["conv_speed"])
     speed = scale.scale_at(g.t_gps_s) * np.interp(g.t_gps_s, d["t_can"], d["wheel"])
-    heading = gyro_heading_at(d["t_can"], d["gyro"], g.t_gps_s, bias_radps=bias.bias_at(d["t_can"]))
+    calibration = dict(
+        bias_radps=bias.bias_at(d["t_can"]), gyro_scale_correction=bias.scale_correction_at(d["t_can"])
+    )
+    heading = gyro_heading_at(d["t_can"], d["gyro"], g.t_gps_s, **calibration)
     tc = tc_heading(**g.inputs(speed, heading))
     conv = conventional_fixes(g.t_gps_s, d["conv_heading"], d["conv_speed"], d["valid"])
     p0 = d["true_traj"].p_enu_m[0]
@@ -90,7 +93,7 @@ def staged(drive):
             p0_enu_m=p0,
             yaw0_rad=d["truth"].yaw0_rad,
             scale=scale.scale_at(d["t_can"]),
-            bias_radps=bias.bias_at(d["t_can"]),
+            **calibration,
         ),
         "vo+gps-tc": vo_gps_tc(d["vo"], tc, p0_enu_m=p0, yaw0_rad=yaw0),
     }

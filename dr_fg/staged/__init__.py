@@ -2,7 +2,7 @@
 
 - :mod:`~dr_fg.staged.conventional`: acceptance of conventional Doppler fixes (headings, references).
 - :mod:`~dr_fg.staged.calibration`: wheel-speed scale (3.3); :mod:`~dr_fg.staged.gyro_bias`: gyro bias
-  (3.4); both screen their references with :mod:`~dr_fg.staged.screening`.
+  (3.4) and scale correction; both screen their references with :mod:`~dr_fg.staged.screening`.
 - :mod:`~dr_fg.staged.tc_heading`: time-series tightly coupled heading from Doppler, wheel and gyro (3.5),
   its windows solved by :mod:`~dr_fg.staged.tc_window`.
 - :mod:`~dr_fg.staged.correction`: heading correction of a relative trajectory (3.6).

@@ -1,4 +1,4 @@
-"""Online calibration of the wheel-speed scale (paper 3.3) and the gyro bias (paper 3.4).
+"""Online calibration of the wheel-speed scale (paper 3.3) and the gyro bias (paper 3.4) and scale.
 
 Both fit a CAN quantity against a reference from GPS Doppler (the Doppler speed and the Doppler heading)
 by least squares over a growing history: the estimate at each reference sample uses every accepted
@@ -8,7 +8,7 @@ variation, innovation against the fit so far) and every rejected sample is count
 
 Wheel scale ``s`` (this module): ``ref_speed = s * wheel_speed``, the wheel speed interpolated linearly at
 the reference times. Its innovation test starts after ``innovation_min_samples`` accepted samples. The
-gyro bias lives in :mod:`dr_fg.staged.gyro_bias` and is re-exported here.
+gyro fit (bias and scale correction) lives in :mod:`dr_fg.staged.gyro_bias` and is re-exported here.
 """
 
 from __future__ import annotations

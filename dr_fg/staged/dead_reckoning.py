@@ -49,14 +49,18 @@ def integrate_yaw_rate(t_s, yaw_rate_radps) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
 
 
-def gyro_heading_at(t_s, yaw_rate_radps, t_query_s, *, bias_radps=0.0) -> np.ndarray:
+def gyro_heading_at(
+    t_s, yaw_rate_radps, t_query_s, *, bias_radps=0.0, gyro_scale_correction=0.0
+) -> np.ndarray:
     """Gyro-integrated heading (M,) at ``t_query_s`` (M,), radians, zero at ``t_s[0]``.
 
-    The rate is corrected by ``bias_radps`` (scalar or (N,) at ``t_s``) before integration; the heading
-    is linear between samples. Query times outside ``[t_s[0], t_s[-1]]`` give NaN.
+    The rate is calibrated to ``(1 + gyro_scale_correction) * (yaw_rate_radps - bias_radps)`` (each
+    scalar or (N,) at ``t_s``) before integration; the heading is linear between samples. Query times
+    outside ``[t_s[0], t_s[-1]]`` give NaN.
     """
     t = np.asarray(t_s, dtype=float)
-    w = np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float)
+    k = np.asarray(gyro_scale_correction, dtype=float)
+    w = (1.0 + k) * (np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float))
     heading = integrate_yaw_rate(t, w)
     tq = np.asarray(t_query_s, dtype=float)
     out = np.interp(tq, t, heading)
@@ -72,6 +76,7 @@ def dead_reckon(
     yaw0_rad: float,
     scale=1.0,
     bias_radps=0.0,
+    gyro_scale_correction=0.0,
 ) -> Trajectory:
     """Integrate wheel speed and yaw rate from an initial pose at ``t_s[0]``.
 
@@ -83,7 +88,8 @@ def dead_reckon(
     p0_enu_m : (2,) or (3,) initial position in ENU, m (a missing up component is 0).
     yaw0_rad : initial yaw (body x from east, counter-clockwise), rad.
     scale : wheel-speed scale, scalar or (N,) at ``t_s``; the true speed is ``scale * wheel_speed_mps``.
-    bias_radps : gyro bias, scalar or (N,); the true rate is ``yaw_rate_radps - bias_radps``.
+    bias_radps, gyro_scale_correction : gyro bias (rad/s) and scale correction, scalars or (N,); the true
+        rate is ``(1 + gyro_scale_correction) * (yaw_rate_radps - bias_radps)``.
 
     Returns
     -------
@@ -91,8 +97,9 @@ def dead_reckon(
     """
     t = np.asarray(t_s, dtype=float)
     v = np.asarray(wheel_speed_mps, dtype=float) * np.asarray(scale, dtype=float)
-    w = np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float)
-    _check_series(t, {"wheel_speed_mps * scale": v, "yaw_rate_radps - bias": w})
+    k = np.asarray(gyro_scale_correction, dtype=float)
+    w = (1.0 + k) * (np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float))
+    _check_series(t, {"wheel_speed_mps * scale": v, "calibrated yaw rate": w})
     p0 = np.asarray(p0_enu_m, dtype=float).ravel()
     if p0.size not in (2, 3) or not np.isfinite(p0).all() or not np.isfinite(yaw0_rad):
         raise DataError(f"initial pose must be a finite 2-D or 3-D position and a yaw, got {p0}, {yaw0_rad}")

@@ -1,28 +1,39 @@
-"""Online gyro yaw-rate bias (paper 3.4): the gyro-integrated heading fitted to the Doppler heading.
+"""Online gyro yaw-rate bias (paper 3.4) and scale correction: the gyro heading fitted to the Doppler heading.
 
-Model, ``true rate = measured rate - b``: a reference heading at time ``t`` is ``h0 + H(t) - b (t - t_a)``
-with ``H`` the trapezoid integral of the measured yaw rate and ``t_a`` the first accepted reference time,
-so the difference ``e = ref - H`` is a line in time whose slope is the bias. A Doppler heading's noise
-is ``heading_sigma_mps / speed`` (a lateral velocity error over the speed), which weights it.
+Model, ``true rate = (1 + k) (measured rate - b)``: a reference heading at time ``t`` is
+``h0 + H(t) - b (t - t_0) + k C(t)`` to first order in ``k``, with ``H`` the trapezoid integral of the
+measured yaw rate, ``t_0`` the first reference time and ``C`` the angle turned by the bias-corrected
+rate. The difference ``e = ref - H = h0 - b (t - t_0) + k C(t)`` is linear in the three unknowns: the
+bias is the slope in time and the scale correction ``k`` the slope in turned angle. ``C`` integrates the
+rate less the online bias of a first, bias-only pass (causal too): the raw integral would carry the
+bias's drift, collinear with time. The paper fits the bias alone, and so does the default
+(``scale_prior_sigma = 0``); a yaw-rate sensor's scale error of 1-2 % turns every 90 deg corner into a
+heading error of 1-2 deg that no bias explains, and a prior sigma on ``k`` (e.g. 0.02) estimates it.
+A Doppler heading's noise is ``heading_sigma_mps / speed`` (a lateral velocity error over the speed),
+which weights it.
 
-Two more sources of information enter the same least squares:
+Three more sources of information enter the same least squares:
 
 - *standstill*: while the wheel speed has read exactly zero for ``standstill_min_s`` the car does not
   turn, so every yaw-rate sample measures the bias itself (sigma ``gyro_sigma_radps``). Stops at lights
   give the bias in seconds even in a street canyon, where Doppler headings are rare and far apart;
 - a zero-mean prior of sigma ``bias_prior_sigma_radps`` (a MEMS gyro's bias range), which keeps the
-  slope sane while the headings span too short a time to fix it.
+  slope sane while the headings span too short a time to fix it;
+- a zero-mean prior of sigma ``scale_prior_sigma`` on ``k`` (when estimated), which holds it near 0
+  until the car has turned (on a straight ``H`` barely changes and ``k`` is not observed).
 
 The estimate at a reference time uses the accepted headings up to it and the standstill samples up to
-it (causal). The online bias is reported once its a-priori 1-sigma is at most ``max_sigma_radps``.
-References are screened by :mod:`dr_fg.staged.screening`; ``window_s`` is also the largest gap across
-which ``e`` is unwrapped sample to sample, and after a longer gap the next stretch is put on the 2 pi
-branch nearest the running fit.
+it (causal). The online bias is reported once its a-priori 1-sigma is at most ``max_sigma_radps``: from
+the bias-only pass until the three-unknown fit reaches that (in a steady turn a bias and a scale error
+look alike). The scale correction is reported once, in addition, its own 1-sigma is at most
+``max_scale_sigma``. References are screened by :mod:`dr_fg.staged.screening`; ``window_s`` is also
+the largest gap across which ``e`` is unwrapped sample to sample, and after a longer gap the next
+stretch is put on the 2 pi branch nearest the running fit.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydantic import Field
@@ -56,22 +67,32 @@ class GyroBiasConfig(StagedConfig):
     standstill_min_s: float = Field(1.0, ge=0.0)
     bias_prior_sigma_radps: float = Field(float(np.radians(1.0)), gt=0.0)
     max_sigma_radps: float = Field(float(np.radians(0.02)), gt=0.0)
+    # 0: the paper's bias-only fit. With 0.02 on the simulated demo drive with its yaw rate 1 % / 2 %
+    # off in scale, imu+gps-tc 0.094 -> 0.064 / 0.432 -> 0.064 m per 100 m; on seeds 0-9 with an exact
+    # gyro 0.219 -> 0.217 mean; on the real smartLoc Berlin drive k = -0.2 % and its dead reckoning
+    # 1.56 -> 1.72 m per 100 m (README).
+    scale_prior_sigma: float = Field(0.0, ge=0.0)
+    max_scale_sigma: float = Field(0.003, gt=0.0)
 
 
 @dataclass(frozen=True)
 class GyroBiasFit(ScreenedFit):
-    """Least-squares gyro yaw-rate bias, rad/s: ``true rate = measured rate - bias``.
+    """Least-squares gyro yaw-rate bias, rad/s, and scale correction (dimensionless):
+    ``true rate = (1 + scale_correction) * (measured rate - bias)``.
 
-    ``sigma_radps`` is its a-priori 1-sigma. ``heading0_rad`` is the fitted heading at ``t_anchor_s`` (the
-    first accepted reference time; both NaN when only standstill samples fixed the bias), so the
-    calibrated heading is ``heading0_rad + (H(t) - H(t_anchor_s)) - bias_radps * (t - t_anchor_s)``
-    with ``H`` the integral of the measured rate. The online arrays are at the reference times ``t_s``
-    (NaN while the bias is not yet known to ``max_sigma_radps``); ``n_standstill`` counts the
-    standstill samples used.
+    ``sigma_radps`` and ``scale_correction_sigma`` are their a-priori 1-sigmas (the scale correction is
+    0 with sigma 0 when it is not estimated, 0 with sigma NaN and never online when the drive never
+    separates it from the bias). ``heading0_rad`` is the fitted heading at ``t_anchor_s`` (the first
+    accepted reference time; both NaN when only standstill samples fixed the bias), so the calibrated
+    heading is ``heading0_rad`` plus the integral of the calibrated rate from ``t_anchor_s``. The online
+    arrays are at the reference times ``t_s`` (NaN while not yet known, see the module text);
+    ``n_standstill`` counts the standstill samples used.
     """
 
     bias_radps: float
     sigma_radps: float
+    scale_correction: float
+    scale_correction_sigma: float
     heading0_rad: float
     t_anchor_s: float
     residual_rms_rad: float
@@ -80,11 +101,16 @@ class GyroBiasFit(ScreenedFit):
     t_s: np.ndarray
     bias_online: np.ndarray
     sigma_online: np.ndarray
+    scale_correction_online: np.ndarray
     n_used_online: np.ndarray
 
     def bias_at(self, t_s, default: float = 0.0) -> np.ndarray:
         """The online bias in force at times ``t_s``, ``default`` before it is known."""
         return online_at(self.t_s, self.bias_online, t_s, default)
+
+    def scale_correction_at(self, t_s, default: float = 0.0) -> np.ndarray:
+        """The online scale correction in force at times ``t_s``, ``default`` before it is known."""
+        return online_at(self.t_s, self.scale_correction_online, t_s, default)
 
 
 def standstill_mask(t_s, wheel_speed_mps, min_s: float) -> np.ndarray:
@@ -102,44 +128,53 @@ def standstill_mask(t_s, wheel_speed_mps, min_s: float) -> np.ndarray:
 @dataclass(frozen=True)
 class _Information:
     """Fixed parts of the normal equations at each reference time: the standstill sums (information
-    ``G`` and ``G * mean rate``) of the samples up to it, and the prior information of the bias."""
+    ``G`` and ``G * mean rate``) of the samples up to it, the prior information of the bias and of the
+    scale correction, and how many unknowns are solved (2 without the scale correction, else 3)."""
 
     G: np.ndarray
     GR: np.ndarray
     prior: float
+    scale_prior: float
+    n_unknowns: int
 
 
-def _line_sums(tau: np.ndarray, e: np.ndarray, weight: np.ndarray, accepted: np.ndarray):
-    """Inclusive running sums (w, w t, w t t, w e, w t e, n) of the weighted line ``e = h0 - b tau``
-    over the accepted samples, and each sample's own share of them."""
+def _normal_sums(x: np.ndarray, e: np.ndarray, weight: np.ndarray, accepted: np.ndarray):
+    """Inclusive running sums (w x x^T, w x e, n) of the weighted model ``e = x . (h0, b, k)`` over the
+    accepted samples, and each sample's own share of them."""
     w = np.where(accepted, weight, 0.0)
-    tt, ee = np.where(accepted, tau, 0.0), np.where(accepted, e, 0.0)
-    own = (w, w * tt, w * tt * tt, w * ee, w * tt * ee, accepted.astype(float))
-    return tuple(np.cumsum(x) for x in own), own
+    xe = np.where(accepted[:, None], x * np.where(accepted, e, 0.0)[:, None], 0.0)
+    own = (w[:, None, None] * x[:, :, None] * x[:, None, :], w[:, None] * xe, accepted.astype(float))
+    return tuple(np.cumsum(o, axis=0) for o in own), own
 
 
-def _bias_solve(sums, G, GR, prior: float):
-    """(h0, b, sigma of b) of the normal equations in (h0, b) with the heading sums, the standstill
-    sums and the prior (``h0`` NaN without a heading)."""
-    s_w, s_wt, s_wtt, s_we, s_wte = sums[:5]
-    has = s_w > 0
-    sw = np.where(has, s_w, 1.0)
-    info = s_wtt + G + prior - np.where(has, s_wt**2 / sw, 0.0)
-    b = (GR - s_wte + np.where(has, s_wt * s_we / sw, 0.0)) / info
-    return np.where(has, (s_we + s_wt * b) / sw, np.nan), b, 1.0 / np.sqrt(info)
+def _solve(sums, G, GR, info: _Information):
+    """(h0, b, k, sigma of b, sigma of k) of the normal equations with the heading sums, the
+    standstill sums and the priors (``h0`` NaN without a heading; ``k`` and its sigma 0 when the scale
+    correction is not estimated)."""
+    S, r = sums[0].copy(), sums[1].copy()
+    S[..., 1, 1] += G + info.prior
+    r[..., 1] += GR
+    S[..., 2, 2] += info.scale_prior
+    has = S[..., 0, 0] > 0
+    S[..., 0, 0] = np.where(has, S[..., 0, 0], 1.0)  # no heading yet: h0 is free, fix it at 0
+    m = info.n_unknowns
+    cov = np.linalg.inv(S[..., :m, :m])
+    x = np.einsum("...ij,...j->...i", cov, r[..., :m])
+    zero = np.zeros(x.shape[:-1])
+    k, sigma_k = (x[..., 2], np.sqrt(cov[..., 2, 2])) if m == 3 else (zero, zero)
+    return np.where(has, x[..., 0], np.nan), x[..., 1], k, np.sqrt(cov[..., 1, 1]), sigma_k
 
 
-def _align_stretches(t, e, w, G, GR, prior: float, max_gap_s: float) -> np.ndarray:
+def _align_stretches(t, e, w, x, G, GR, info: _Information, max_gap_s: float) -> np.ndarray:
     """Shift each stretch of ``e`` after a gap longer than ``max_gap_s`` by the multiple of 2 pi that
     puts its first sample nearest the running fit (headings before it, standstill and prior up to it)."""
     e = e.copy()
     starts = np.concatenate([[0], np.flatnonzero(np.diff(t) > max_gap_s) + 1, [t.size]])
-    tau = t - t[0]
     for lo, hi in zip(starts[1:-1], starts[2:], strict=True):
-        ww, tt, ee = w[:lo], tau[:lo], e[:lo]
-        sums = (ww.sum(), (ww * tt).sum(), (ww * tt * tt).sum(), (ww * ee).sum(), (ww * tt * ee).sum())
-        h0, b, _ = _bias_solve(sums, G[lo], GR[lo], prior)
-        e[lo:hi] -= 2.0 * np.pi * np.round((e[lo] - (h0 - b * tau[lo])) / (2.0 * np.pi))
+        ww, xx = w[:lo], x[:lo]
+        sums = (np.einsum("n,ni,nj->ij", ww, xx, xx), np.einsum("n,ni,n->i", ww, xx, e[:lo]))
+        h0, b, k, _, _ = _solve(sums, G[lo], GR[lo], info)
+        e[lo:hi] -= 2.0 * np.pi * np.round((e[lo] - x[lo] @ np.array([h0, b, k])) / (2.0 * np.pi))
     return e
 
 
@@ -153,7 +188,8 @@ def fit_gyro_bias(
     wheel_speed_mps=None,
     config: GyroBiasConfig | None = None,
 ) -> GyroBiasFit:
-    """Fit the gyro yaw-rate bias to a reference (Doppler) heading over a growing history.
+    """Fit the gyro yaw-rate bias and scale correction to a reference (Doppler) heading over a growing
+    history.
 
     Parameters
     ----------
@@ -183,13 +219,45 @@ def fit_gyro_bias(
         if wheel.shape != t.shape:
             raise DataError(f"wheel speed has shape {wheel.shape}, expected {t.shape}")
         still = standstill_mask(t, wheel, cfg.standstill_min_s)
+    if cfg.scale_prior_sigma == 0.0:
+        return _fit(t, rate, rt, ref, speed, still, cfg, None)
+    # The scale correction multiplies the bias-corrected rate, so its column is the angle turned by the
+    # rate less the bias-only fit's online bias (the raw angle would carry the bias's drift, which is
+    # collinear with the time column when the bias is large).
+    first = _fit(t, rate, rt, ref, speed, still, cfg.model_copy(update={"scale_prior_sigma": 0.0}), None)
+    known = np.flatnonzero(np.isfinite(first.bias_online))
+    bias = first.bias_at(t, float(first.bias_online[known[0]]))
+    try:
+        second = _fit(t, rate, rt, ref, speed, still, cfg, gyro_heading_at(t, rate, rt, bias_radps=bias))
+    except DataError:  # the bias and the scale never separate: the drive turns too little or too steadily
+        never = np.full(rt.size, np.nan)
+        return replace(first, scale_correction_sigma=float("nan"), scale_correction_online=never)
+    # Until they separate (a steady turn is both a bias and a scale error), the bias-only pass applies.
+    early = ~np.isfinite(second.bias_online)
+    return replace(
+        second,
+        bias_online=np.where(early, first.bias_online, second.bias_online),
+        sigma_online=np.where(early, first.sigma_online, second.sigma_online),
+    )
+
+
+def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBiasFit:
+    """One least-squares pass of :func:`fit_gyro_bias` on checked series; ``turned`` (R,) is the scale
+    correction's column (the bias-corrected turned angle at the reference times, rad), or None."""
     # standstill sums of the CAN samples up to each reference time
     w_g = 1.0 / cfg.gyro_sigma_radps**2
     upto = np.searchsorted(t, rt, side="right") - 1
     cum_g, cum_gr = (np.concatenate([[0.0], np.cumsum(np.where(still, x, 0.0))]) for x in (w_g, w_g * rate))
-    info = _Information(cum_g[upto + 1], cum_gr[upto + 1], 1.0 / cfg.bias_prior_sigma_radps**2)
+    info = _Information(
+        cum_g[upto + 1],
+        cum_gr[upto + 1],
+        1.0 / cfg.bias_prior_sigma_radps**2,
+        0.0 if turned is None else 1.0 / cfg.scale_prior_sigma**2,
+        2 if turned is None else 3,
+    )
 
-    d = wrap_angle(ref - gyro_heading_at(t, rate, rt))
+    H = gyro_heading_at(t, rate, rt)
+    d = wrap_angle(ref - H)
     cand = np.isfinite(d) & np.isfinite(speed) & (speed >= cfg.min_speed_mps)
     d[cand] = np.unwrap(d[cand])
     masks = screen_candidates(
@@ -197,26 +265,30 @@ def fit_gyro_bias(
     )
     weight = np.where(np.isfinite(speed), speed / cfg.heading_sigma_mps, 0.0) ** 2
     tau = rt - rt[0]
+    # e = ref - H = h0 - b tau + k turned: the design row of each reference (turned is 0 where it is
+    # not defined, outside the CAN span, where no reference is a candidate)
+    col = np.zeros_like(tau) if turned is None else np.nan_to_num(turned)
+    x = np.stack([np.ones_like(tau), -tau, col], axis=1)
 
     def aligned(accepted: np.ndarray) -> np.ndarray:
         e = np.zeros_like(d)
         if accepted.any():
             a = accepted
-            e[a] = _align_stretches(rt[a], d[a], weight[a], info.G[a], info.GR[a], info.prior, cfg.window_s)
+            e[a] = _align_stretches(rt[a], d[a], weight[a], x[a], info.G[a], info.GR[a], info, cfg.window_s)
         return e
 
     def innovation(accepted: np.ndarray) -> np.ndarray:
-        sums, own = _line_sums(tau, aligned(accepted), weight, accepted)
+        sums, own = _normal_sums(x, aligned(accepted), weight, accepted)
         before = tuple(s - o for s, o in zip(sums, own, strict=True))
-        h0, b, sigma = _bias_solve(before, info.G, info.GR, info.prior)
+        h0, b, k, sigma, _ = _solve(before, info.G, info.GR, info)
         enough = (before[-1] >= cfg.innovation_min_samples) & (sigma <= cfg.max_sigma_radps)
-        return np.where(enough, wrap_angle(d - (h0 - b * tau)), np.nan)
+        return np.where(enough, wrap_angle(d - (h0 - b * tau + k * x[:, 2])), np.nan)
 
     scr = gate_innovations(masks, innovation, cfg.max_innovation_rad, cfg.innovation_passes)
     acc = scr.accepted
     e = aligned(acc)
-    sums, _ = _line_sums(tau, e, weight, acc)
-    h0, b, sigma = _bias_solve(sums, info.G, info.GR, info.prior)
+    sums, _ = _normal_sums(x, e, weight, acc)
+    h0, b, k, sigma, sigma_k = _solve(sums, info.G, info.GR, info)
     if not sigma[-1] <= cfg.max_sigma_radps:
         raise scr.no_reference(
             f"gyro-bias fit: the bias stays uncertain ({np.degrees(sigma[-1]):.3f} deg/s > "
@@ -225,12 +297,15 @@ def fit_gyro_bias(
         )
     known = sigma <= cfg.max_sigma_radps
     t_anchor = float(rt[acc][0]) if acc.any() else float("nan")
-    res = (e - (h0[-1] - b[-1] * tau))[acc]
-    h_anchor = h0[-1] - b[-1] * (t_anchor - rt[0])
+    res = (e - x @ np.array([h0[-1], b[-1], k[-1]]))[acc]
+    H_anchor = gyro_heading_at(t, rate, [t_anchor])[0]
+    h_anchor = h0[-1] - b[-1] * (t_anchor - rt[0]) + k[-1] * np.interp(t_anchor, rt, col)
     return GyroBiasFit(
         bias_radps=float(b[-1]),
         sigma_radps=float(sigma[-1]),
-        heading0_rad=float(wrap_angle(h_anchor + gyro_heading_at(t, rate, [t_anchor])[0])),
+        scale_correction=float(k[-1]),
+        scale_correction_sigma=float(sigma_k[-1]),
+        heading0_rad=float(wrap_angle(h_anchor + H_anchor)),
         t_anchor_s=t_anchor,
         residual_rms_rad=float(np.sqrt(np.average(res**2, weights=weight[acc]))) if acc.any() else np.nan,
         screening=scr,
@@ -238,5 +313,6 @@ def fit_gyro_bias(
         t_s=rt,
         bias_online=np.where(known, b, np.nan),
         sigma_online=np.where(known, sigma, np.nan),
+        scale_correction_online=np.where(known & (sigma_k <= cfg.max_scale_sigma), k, np.nan),
         n_used_online=sums[-1].astype(int),
     )

@@ -176,10 +176,12 @@ def imu_gps_tc(
     yaw0_rad: float,
     scale=1.0,
     bias_radps=0.0,
+    gyro_scale_correction=0.0,
     config: CorrectionConfig | None = None,
 ) -> MethodResult:
-    """``imu+gps-tc``: wheel + gyro dead reckoning (CAN rate, calibrated by ``scale`` and ``bias_radps``,
-    scalars or arrays at ``t_s``) corrected by the accepted TC headings."""
+    """``imu+gps-tc``: wheel + gyro dead reckoning (CAN rate, calibrated by ``scale``, ``bias_radps`` and
+    ``gyro_scale_correction``, scalars or arrays at ``t_s``, see
+    :func:`~dr_fg.staged.dead_reckoning.dead_reckon`) corrected by the accepted TC headings."""
     dr = dead_reckon(
         t_s,
         wheel_speed_mps,
@@ -188,5 +190,6 @@ def imu_gps_tc(
         yaw0_rad=yaw0_rad,
         scale=scale,
         bias_radps=bias_radps,
+        gyro_scale_correction=gyro_scale_correction,
     )
     return _corrected("imu+gps-tc", dr, tc.fixes(), config)

@@ -55,9 +55,11 @@ Tests, in order (each epoch gets the first reason that applies, see :class:`TcRe
    estimated heading - gyro heading``, must not exceed ``reliability_max_deviation_deg``. The gyro
    carries every earlier heading to the current epoch; a heading that a reflected signal turned away
    from the others is rejected even when the window's own tests could not see the fault. The second
-   term allows for a yaw-rate scale error, which the calibration does not estimate: it turns every
-   carried heading by its share of the turn between the two epochs (1 % of a 90 deg corner is
-   0.9 deg), and without it a 1 % scale error had the test reject headings after the corners.
+   term allows for a yaw-rate scale error left in the gyro heading: it turns every carried heading by
+   its share of the turn between the two epochs (1 % of a 90 deg corner is 0.9 deg): the paper's
+   calibration fits the gyro bias only, and without the allowance a 1 % scale error had the test
+   reject headings after the corners. With the scale estimated too (``[gyro_bias]
+   scale_prior_sigma``), the allowance can be 0.
 """
 
 from __future__ import annotations
@@ -132,6 +134,7 @@ class TcHeadingConfig(StagedConfig):
     # A car's yaw-rate sensor is often ~1 % off in scale. The demo drive's yaw rate scaled by 1.01:
     # imu+gps-tc 0.218 m per 100 m with no allowance, 0.094 with 0.5 % (0.092 with the old 2 deg limit).
     # On seeds 0-9 (exact gyro scale) the allowance costs vo+gps-tc 0.229 -> 0.236 mean (1 %: 0.263).
+    # With the gyro scale estimated, 0.064 either way, and 0 gives seeds 0-9 0.227 against 0.234.
     reliability_gyro_scale_error: float = Field(0.005, ge=0.0)
 
     def window_settings(self) -> WindowSettings:

@@ -15,7 +15,8 @@ Entity paths (method names escaped as rerun entity-path parts, e.g. ``vo\\+gps``
 - ``/plots/heading_error/<method>`` (deg), ``/plots/satellites/{visible,used,used_tc}``
   (used: by the conventional velocity; used_tc: by the TC heading, when the run kept it), and per
   ``states_<name>.npz`` (a method, or a shared step such as ``calibration``) ``/plots/wheel_scale/<name>``,
-  ``/plots/gyro_bias/<name>`` (deg/s), ``/plots/clock_drift/<name>`` (m/s),
+  ``/plots/gyro_bias/<name>`` (deg/s), ``/plots/gyro_scale_correction/<name>`` (%),
+  ``/plots/clock_drift/<name>`` (m/s),
   ``/plots/clock_drift_slope/<name>`` (m/s^2).
 - ``/notes/<method>``: why a method has no heading-error series (its trajectory does not overlap the
   reference); ``/notes/sky``: how many GNSS epochs the drive's truth does not cover.
