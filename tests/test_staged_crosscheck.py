@@ -1,0 +1,49 @@
+"""The library's ``imu+gps-tc`` against a minimal implementation written from the paper alone
+(:mod:`minimal_imu_gps_tc`), on simulated canyon drives without camera."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from minimal_imu_gps_tc import calibrate, minimal_imu_gps_tc
+
+from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
+from dr_fg.io import load_drive
+from dr_fg.pipeline import Pipeline, RunConfig
+from dr_fg.products import gnss_products
+from dr_fg.sim import simulate
+
+
+@pytest.fixture(scope="module", params=[0, 8])
+def drive_and_run(request, tmp_path_factory):
+    root = tmp_path_factory.mktemp(f"crosscheck{request.param}")
+    path = simulate("shinjuku", root / "drive", seed=request.param, camera=False)
+    run = Pipeline(path, RunConfig.build(methods=("imu+gps-tc",))).run(root / "results")
+    return path, run
+
+
+def test_the_minimal_implementation_is_a_fair_one(drive_and_run):
+    """Its batch calibration recovers the simulated sensor errors, as the library's does."""
+    path, _ = drive_and_run
+    drive = load_drive(path)
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    truth = json.loads((path / "truth" / "sensors.json").read_text())
+    scale, bias = calibrate(drive, gnss)
+    assert scale == pytest.approx(1.0 / truth["wheel_scale"], rel=5e-3)
+    assert np.degrees(bias) == pytest.approx(truth["gyro_bias_degps"]["mean"], abs=0.05)
+
+
+def test_imu_gps_tc_is_no_worse_than_the_minimal_implementation(drive_and_run):
+    """Seed 0 (measured): library 0.071 m per 100 m (0.09 deg heading RMS), minimal 0.240 (0.30); seed
+    8: 0.245 (0.31) against 0.270 (0.33). The minimal one accepts TC headings that the library's
+    ambiguity, sigma and reliability tests refuse."""
+    path, run = drive_and_run
+    drive = load_drive(path)
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin))
+    theirs = evaluate_trajectory(minimal, reference_trajectory(drive.reference))
+    ours = run.metrics["methods"]["imu+gps-tc"]
+    assert ours["error_per_100m_m"] <= theirs["error_per_100m_m"]
+    assert ours["heading_rms_deg"] <= theirs["heading_rms_deg"]
