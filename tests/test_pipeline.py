@@ -147,9 +147,11 @@ def test_calibration_before_its_first_estimate(open_sky):
 
 
 def test_a_bad_first_reference_does_not_set_the_start_calibration():
-    """The wheel scale held before the first references comes from the first ten accepted, so a short
-    stretch of references 10 % off (a reflection) is diluted, not copied (bug: on simulated seed 5 one
-    Doppler speed 9 % off held the scale 9 % off for the first 21 s)."""
+    """The wheel scale held before the first references comes from the first online fit over ten
+    references, and each online fit leaves out the samples of its own history that it puts more than
+    max_innovation_mps off, so a short stretch of references 13 % off (a reflection) is dropped once
+    the good ones outweigh it (bug: on simulated seed 5 one Doppler speed 9 % off first held the scale
+    9 % off for the first 21 s, then, diluted in the first ten, 1.4 % off for a minute)."""
     from dr_fg.pipeline import _start_value
     from dr_fg.staged.calibration import fit_wheel_scale
 
@@ -157,13 +159,22 @@ def test_a_bad_first_reference_does_not_set_the_start_calibration():
     wheel = np.full(t.size, 8.0)
     ref_t = np.round(np.arange(0.0, 60.0, 0.05), 2)
     ref = np.full(ref_t.size, np.nan)
-    ref[(ref_t >= 20.0) & (ref_t <= 20.2)] = 8.0 * 0.87  # 0.2 s off
+    bad = (ref_t >= 20.0) & (ref_t <= 20.2)
+    ref[bad] = 8.0 * 0.87  # 0.2 s off
     ref[ref_t >= 21.5] = 8.0 * 0.97  # the true scale 0.97
     fit = fit_wheel_scale(t, wheel, ref_t, ref)
-    used = np.flatnonzero(fit.screening.accepted)
-    assert ref[used[0]] == pytest.approx(8.0 * 0.87)  # the first accepted reference is a bad one
+    # the variation test takes the first two samples of each stretch (no trailing window yet); the
+    # other three bad ones pass every test of the screening and are then left out of the fit
+    n_bad = fit.screening.n_rejected_innovation
+    assert n_bad == bad.sum() - 2 and not fit.screening.accepted[bad].any()
+    good = np.flatnonzero(fit.screening.accepted)
+    assert ref[good[0]] == 8.0 * 0.97
+    # until ten samples are in, nothing is checked: the fit keeps both ...
+    g = 10 - n_bad - 1  # good samples at the ninth sample
+    assert fit.scale_online[good[g - 1]] == pytest.approx((n_bad * 0.87 + g * 0.97) / (n_bad + g), abs=1e-12)
+    # ... and at the tenth, the bad ones are 0.8 g / (3 + g) m/s off, the good 2.4 / (3 + g): 0.56, 0.24
+    assert fit.scale_online[good[g]] == pytest.approx(0.97, abs=1e-12)
     start = _start_value(RunConfig(), fit.scale_online, fit.n_used_online, 10, 1.0)
-    assert start == pytest.approx(np.mean(ref[used[:10]] / 8.0), abs=1e-12)  # least squares over ten
-    assert abs(start - 0.97) < 0.5 * abs(fit.scale_online[used[0]] - 0.97)
+    assert start == pytest.approx(0.97, abs=1e-12)
     prior = _start_value(RunConfig(calibration_start="prior"), fit.scale_online, fit.n_used_online, 10, 1.0)
     assert prior == 1.0

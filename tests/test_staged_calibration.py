@@ -228,8 +228,56 @@ def test_a_steady_reference_bias_is_caught_by_the_innovation_test():
     assert fit.scale == pytest.approx(1.035, abs=1e-3)
     assert not fit.screening.accepted[held].any()
     assert fit.screening.n_rejected_innovation >= held.sum() - 10  # the first second: variation
+    # without the fit's own check of its history the innovation test alone still catches it ...
     plain = fit_wheel_scale(t, wheel, t_ref, ref, config=WheelScaleConfig(innovation_passes=0))
-    assert plain.screening.accepted[held].sum() > 50 and abs(plain.scale - 1.035) > 2e-3
+    assert not plain.screening.accepted[held].any()
+    # ... and with no innovation threshold at all the bias enters the fit
+    blind = fit_wheel_scale(t, wheel, t_ref, ref, config=WheelScaleConfig(max_innovation_mps=100.0))
+    assert blind.screening.accepted[held].sum() > 50 and abs(blind.scale - 1.035) > 2e-3
+
+
+def test_a_wrong_first_reference_leaves_the_wheel_scale_once_the_others_outweigh_it():
+    """The first accepted Doppler speed 0.5 m/s low (at 10 m/s: a reference 5 % off), the next ones
+    right. The innovation test cannot check the first samples (no fit before them); each online fit
+    checks its own history, so from the innovation_min_samples-th sample on the fit leaves it out.
+    Independent reference: at every accepted sample, the least squares over the accepted samples so
+    far, dropping with numpy those more than max_innovation_mps off until none is."""
+    t, wheel, t_ref, ref, _, true_ref = synthetic_speed(8)
+    first = np.flatnonzero(np.isfinite(ref) & (true_ref > 5.0))[0]
+    ref = ref.copy()
+    ref[:first] = np.nan  # the drive's Doppler starts here
+    ref[first] -= 0.5
+    cfg = WheelScaleConfig(min_window_samples=1)  # the first sample passes the variation test
+    fit = fit_wheel_scale(t, wheel, t_ref, ref, config=cfg)
+    assert not fit.screening.accepted[first]  # left out of the final fit, and counted
+    assert fit.screening.n_rejected_innovation >= 1
+    w = np.interp(t_ref, t, wheel)
+    candidates = np.flatnonzero(np.isfinite(ref))
+    checked = 0
+    for k in candidates[::37]:
+        if not np.isfinite(fit.scale_online[k]):
+            continue
+        upto = candidates[candidates <= k]
+        upto = upto[np.isin(upto, np.flatnonzero(fit.screening.accepted)) | (upto == first)]
+        keep = np.ones(upto.size, dtype=bool)
+        while True:
+            s = np.sum(w[upto][keep] * ref[upto][keep]) / np.sum(w[upto][keep] ** 2)
+            if upto.size < cfg.innovation_min_samples:
+                break
+            new = np.abs(ref[upto] - s * w[upto]) <= cfg.max_innovation_mps
+            if np.array_equal(new, keep):
+                break
+            keep = new
+        assert fit.scale_online[k] == pytest.approx(s, rel=1e-12)
+        checked += 1
+    assert checked > 10
+    # from the innovation_min_samples-th sample on, the scale is that of the good references alone
+    pool = np.union1d(np.flatnonzero(fit.screening.accepted), [first])
+    tenth = pool[cfg.innovation_min_samples - 1]
+    assert fit.n_used_online[tenth] == cfg.innovation_min_samples - 1
+    assert abs(fit.scale_online[tenth] - 1.035) < 3e-3
+    assert abs(fit.scale_online[pool[cfg.innovation_min_samples - 2]] - 1.035) > 5e-3  # before: with it
+    assert fit.scale == pytest.approx(1.035, abs=1e-3)
 
 
 def test_a_steady_heading_bias_is_caught_by_the_innovation_test():

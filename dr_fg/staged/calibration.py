@@ -13,7 +13,7 @@ gyro fit (bias and scale correction) lives in :mod:`dr_fg.staged.gyro_bias` and 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydantic import Field
@@ -78,12 +78,45 @@ class WheelScaleFit(ScreenedFit):
         return online_at(self.t_s, self.scale_online, t_s, default)
 
 
-def _scale_sums(w: np.ndarray, ref: np.ndarray, accepted: np.ndarray):
-    """Inclusive running sums (w w, w y, y y, n) and each sample's own share of them."""
-    a = np.where(accepted, w, 0.0)
-    y = np.where(accepted, ref, 0.0)
-    own = (a * a, a * y, y * y, accepted.astype(float))
-    return tuple(np.cumsum(x) for x in own), own
+def _online_scale(w: np.ndarray, ref: np.ndarray, accepted: np.ndarray, min_samples: int, max_dev: float):
+    """The online fit at every reference time, over the accepted samples up to it, less those more than
+    ``max_dev`` off that very fit once it has ``min_samples`` (iterated until the set settles).
+
+    The innovation test checks a sample against the fit *before* it, so the first samples of a drive
+    are never checked; a wrong one among them (seed 5 of the simulated canyon: one Doppler speed 0.48 m/s
+    low among the first ten) would stay in every later fit. Here each online fit checks its own history
+    again: still causal, it drops that sample as soon as the others outweigh it.
+
+    Returns (scale, sigma, n_used, kept): (R,) each, ``kept`` the samples the last fit uses.
+    """
+    R = w.size
+    scale, sigma, n_used = np.full(R, np.nan), np.full(R, np.nan), np.zeros(R, dtype=int)
+    idx = np.flatnonzero(accepted)
+    keep = np.zeros(0, dtype=bool)
+    for m, k in enumerate(idx):
+        ww, yy = w[idx[: m + 1]], ref[idx[: m + 1]]
+        keep = np.ones(m + 1, dtype=bool)
+        for _ in range(m + 1):
+            s = np.sum(ww[keep] * yy[keep]) / np.sum(ww[keep] ** 2)
+            if m + 1 < min_samples:
+                break
+            new = np.abs(yy - s * ww) <= max_dev
+            if np.array_equal(new, keep) or not new.any():
+                break
+            keep = new
+        n = int(keep.sum())
+        scale[k], n_used[k] = s, n
+        if n > 1:
+            ssr = np.sum((yy[keep] - s * ww[keep]) ** 2)
+            sigma[k] = np.sqrt(ssr / (n - 1) / np.sum(ww[keep] ** 2))
+    # between accepted samples the latest fit holds
+    last = np.maximum.accumulate(np.where(accepted, np.arange(R), -1))
+    held = last >= 0
+    for x in (scale, sigma, n_used):
+        x[held] = x[last[held]]
+    kept = np.zeros(R, dtype=bool)
+    kept[idx[keep]] = True
+    return scale, sigma, n_used, kept
 
 
 def fit_wheel_scale(
@@ -113,21 +146,21 @@ def fit_wheel_scale(
     )
 
     def innovation(accepted: np.ndarray) -> np.ndarray:
-        (s_ww, s_wy, _, n), (o_ww, o_wy, _, o_n) = _scale_sums(w, ref, accepted)
+        a, y = np.where(accepted, w, 0.0), np.where(accepted, ref, 0.0)
+        s_ww, s_wy, n = (np.cumsum(x) for x in (a * a, a * y, accepted))
         with np.errstate(invalid="ignore", divide="ignore"):
-            innov = ref - (s_wy - o_wy) / (s_ww - o_ww) * w
-        return np.where(n - o_n >= cfg.innovation_min_samples, innov, np.nan)
+            innov = ref - (s_wy - a * y) / (s_ww - a * a) * w  # the fit of the accepted samples before
+        return np.where(n - accepted >= cfg.innovation_min_samples, innov, np.nan)
 
     scr = gate_innovations(masks, innovation, cfg.max_innovation_mps, cfg.innovation_passes)
     if scr.n_used == 0:
         raise scr.no_reference("wheel-scale fit: no usable reference speed", cfg.min_speed_mps)
-    (s_ww, s_wy, s_yy, n), _ = _scale_sums(w, ref, scr.accepted)
-    n = n.astype(int)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(n > 0, s_wy / s_ww, np.nan)
-        ssr = np.maximum(s_yy - scale * s_wy, 0.0)
-        sigma = np.where(n > 1, np.sqrt(ssr / (n - 1) / s_ww), np.nan)
-    res = (ref - scale[-1] * w)[scr.accepted]
+    scale, sigma, n, kept = _online_scale(
+        w, ref, scr.accepted, cfg.innovation_min_samples, cfg.max_innovation_mps
+    )
+    dropped = int((scr.accepted & ~kept).sum())
+    scr = replace(scr, accepted=kept, n_rejected_innovation=scr.n_rejected_innovation + dropped)
+    res = (ref - scale[-1] * w)[kept]
     return WheelScaleFit(
         scale=float(scale[-1]),
         sigma=float(sigma[-1]),
