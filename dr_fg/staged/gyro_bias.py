@@ -69,8 +69,8 @@ class GyroBiasConfig(StagedConfig):
     max_sigma_radps: float = Field(float(np.radians(0.02)), gt=0.0)
     # 0: the paper's bias-only fit. With 0.02 on the simulated demo drive with its yaw rate 1 % / 2 %
     # off in scale, imu+gps-tc 0.094 -> 0.064 / 0.432 -> 0.064 m per 100 m; on seeds 0-9 with an exact
-    # gyro 0.219 -> 0.217 mean; on the real smartLoc Berlin drive k = -0.2 % and its dead reckoning
-    # 1.56 -> 1.72 m per 100 m (README).
+    # gyro 0.162 -> 0.155 mean (with [tc] reliability_gyro_scale_error = 0); on the real smartLoc
+    # Berlin drive k = -0.2 % and its dead reckoning 1.56 -> 1.72 m per 100 m (README).
     scale_prior_sigma: float = Field(0.0, ge=0.0)
     max_scale_sigma: float = Field(0.003, gt=0.0)
 

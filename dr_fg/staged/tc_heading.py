@@ -134,7 +134,8 @@ class TcHeadingConfig(StagedConfig):
     # A car's yaw-rate sensor is often ~1 % off in scale. The demo drive's yaw rate scaled by 1.01:
     # imu+gps-tc 0.218 m per 100 m with no allowance, 0.094 with 0.5 % (0.092 with the old 2 deg limit).
     # On seeds 0-9 (exact gyro scale) the allowance costs vo+gps-tc 0.229 -> 0.236 mean (1 %: 0.263).
-    # With the gyro scale estimated, 0.064 either way, and 0 gives seeds 0-9 0.227 against 0.234.
+    # With the gyro scale estimated, 0.064 either way, and seeds 0-9 gave 0.227 with 0 against 0.234
+    # with 0.5 % (measured before the wheel-scale fit checked its own history).
     reliability_gyro_scale_error: float = Field(0.005, ge=0.0)
 
     def window_settings(self) -> WindowSettings:
