@@ -1,4 +1,5 @@
-"""Online calibration of the wheel-speed scale (paper 3.3) and the gyro bias (paper 3.4) and scale.
+"""Online calibration of the wheel-speed scale (paper 3.3) and of the gyro (its bias, paper 3.4, and
+optionally its scale).
 
 Both fit a CAN quantity against a reference from GPS Doppler (the Doppler speed and the Doppler heading)
 by least squares over a growing history: the estimate at each reference sample uses every accepted
@@ -7,7 +8,9 @@ Reference samples are screened first (:mod:`dr_fg.staged.screening`: invalid, lo
 variation, innovation against the fit so far) and every rejected sample is counted.
 
 Wheel scale ``s`` (this module): ``ref_speed = s * wheel_speed``, the wheel speed interpolated linearly at
-the reference times. Its innovation test starts after ``innovation_min_samples`` accepted samples. The
+the reference times. Its innovation test starts after ``innovation_min_samples`` accepted samples, and
+each online fit also leaves out the samples of its own history that it puts more than
+``max_innovation_mps`` off (:func:`_online_scale`: the first samples have no fit before them). The
 gyro fit (bias and scale correction) lives in :mod:`dr_fg.staged.gyro_bias` and is re-exported here.
 """
 
@@ -58,9 +61,11 @@ class WheelScaleConfig(StagedConfig):
 class WheelScaleFit(ScreenedFit):
     """Least-squares wheel-speed scale: ``true speed = scale * wheel speed``.
 
-    ``scale`` and ``sigma`` (1-sigma, from the residual scatter) use every accepted sample. The online
-    arrays are at the reference times ``t_s``: the fit over the accepted samples at or before each time
-    (NaN before the first accepted sample; ``sigma_online`` needs two).
+    ``scale`` and ``sigma`` (1-sigma, from the residual scatter) use every accepted sample (the
+    screening's ``accepted`` is what the last fit kept). The online arrays are at the reference times
+    ``t_s``: the fit over the samples at or before each time that passed the screening, less those that
+    fit puts more than ``max_innovation_mps`` off (NaN before the first accepted sample; ``sigma_online``
+    needs two; ``n_used_online`` counts what each fit kept).
     """
 
     scale: float
