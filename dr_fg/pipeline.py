@@ -26,7 +26,7 @@ from dr_fg.products import GnssProducts, gnss_products
 from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
 from dr_fg.staged.correction import CorrectionConfig, removed_crab_rad
-from dr_fg.staged.dead_reckoning import dead_reckon, gyro_heading_at
+from dr_fg.staged.dead_reckoning import calibrated_yaw_rate, dead_reckon, gyro_heading_at
 from dr_fg.staged.tc_heading import TcHeadingConfig, TcHeadingResult, tc_heading
 from dr_fg.trajectory import Trajectory
 from dr_fg.vo.config import VoConfig
@@ -120,10 +120,10 @@ class RunContext:
 
     def calibrated_can(self) -> tuple[np.ndarray, np.ndarray]:
         """Wheel speed (m/s) and yaw rate (rad/s) at the CAN times, corrected by the calibration."""
-        cal = self.calibration()
+        cal, can = self.calibration(), self.drive.can
         return (
-            self.drive.can.wheel_speed_mps * cal.wheel_scale,
-            (1.0 + cal.gyro_scale_correction) * (self.drive.can.yaw_rate_radps - cal.gyro_bias_radps),
+            can.wheel_speed_mps * cal.wheel_scale,
+            calibrated_yaw_rate(can.yaw_rate_radps, cal.gyro_bias_radps, cal.gyro_scale_correction),
         )
 
     def tc(self) -> TcHeadingResult:
@@ -309,29 +309,17 @@ def _method_vo_gps_tc(ctx: RunContext) -> staged.MethodResult:
 
 
 def _method_imu_gps_tc(ctx: RunContext) -> staged.MethodResult:
-    can, tc = ctx.drive.can, ctx.tc()
-    cal = ctx.calibration()
+    t, tc = ctx.t_can_s, ctx.tc()
+    wheel, yaw_rate = ctx.calibrated_can()
     # The dead reckoning's own heading change carries the first TC heading back to the start.
-    rel = dead_reckon(
-        can.t_s,
-        can.wheel_speed_mps,
-        can.yaw_rate_radps,
-        p0_enu_m=np.zeros(3),
-        yaw0_rad=0.0,
-        scale=cal.wheel_scale,
-        bias_radps=cal.gyro_bias_radps,
-        gyro_scale_correction=cal.gyro_scale_correction,
-    )
+    rel = dead_reckon(t, wheel, yaw_rate, p0_enu_m=np.zeros(3), yaw0_rad=0.0)
     return staged.imu_gps_tc(
-        can.t_s,
-        can.wheel_speed_mps,
-        can.yaw_rate_radps,
+        t,
+        wheel,
+        yaw_rate,
         tc,
         p0_enu_m=ctx.initial_position_enu_m(),
         yaw0_rad=_start_yaw(ctx, rel, tc.fixes()),
-        scale=cal.wheel_scale,
-        bias_radps=cal.gyro_bias_radps,
-        gyro_scale_correction=cal.gyro_scale_correction,
         config=ctx.config.correction,
     )
 

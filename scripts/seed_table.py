@@ -49,9 +49,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="results folders (default: a temporary one)")
     ap.add_argument("--config", type=Path, default=None, help="run settings (TOML), as dr-fg run --config")
     args = ap.parse_args()
-    settings = {**config_values(args.config), "methods": tuple(METHODS)}
     seeds = [int(s) for s in args.seeds.split(",")]
     methods = tuple(METHODS)
+    settings = {**config_values(args.config), "methods": methods}
     out_root = args.out or Path(tempfile.mkdtemp(prefix="dr-fg-seeds-"))
     err = np.full((len(seeds), len(methods)), np.nan)
     head = np.full_like(err, np.nan)

@@ -82,7 +82,7 @@ def test_a_gyro_scale_error_is_calibrated_away(tmp_path):
     assert np.degrees(cal["gyro_bias_radps"]) == pytest.approx(truth["gyro_bias_degps"]["mean"], abs=0.05)
     err = {name: run.metrics["methods"]["imu+gps-tc"] for name, run in runs.items()}
     assert err["scale"]["error_per_100m_m"] < 0.1  # measured 0.032
-    assert err["bias-only"]["error_per_100m_m"] > 5 * err["scale"]["error_per_100m_m"]  # measured 0.77
+    assert err["bias-only"]["error_per_100m_m"] > 5 * err["scale"]["error_per_100m_m"]  # measured 0.62
     assert err["bias-only"]["heading_rms_deg"] > 5 * err["scale"]["heading_rms_deg"]
 
 

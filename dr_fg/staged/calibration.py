@@ -96,8 +96,7 @@ def _online_scale(w: np.ndarray, ref: np.ndarray, accepted: np.ndarray, min_samp
     """
     R = w.size
     scale, sigma, n_used = np.full(R, np.nan), np.full(R, np.nan), np.zeros(R, dtype=int)
-    idx = np.flatnonzero(accepted)
-    keep = np.zeros(0, dtype=bool)
+    idx = np.flatnonzero(accepted)  # at least one (the caller raises otherwise)
     for m, k in enumerate(idx):
         ww, yy = w[idx[: m + 1]], ref[idx[: m + 1]]
         keep = np.ones(m + 1, dtype=bool)

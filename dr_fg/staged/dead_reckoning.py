@@ -49,6 +49,13 @@ def integrate_yaw_rate(t_s, yaw_rate_radps) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
 
 
+def calibrated_yaw_rate(yaw_rate_radps, bias_radps=0.0, gyro_scale_correction=0.0) -> np.ndarray:
+    """The true yaw rate ``(1 + gyro_scale_correction) * (yaw_rate_radps - bias_radps)``, rad/s (each a
+    scalar or an array of one shape)."""
+    k = np.asarray(gyro_scale_correction, dtype=float)
+    return (1.0 + k) * (np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float))
+
+
 def gyro_heading_at(
     t_s, yaw_rate_radps, t_query_s, *, bias_radps=0.0, gyro_scale_correction=0.0
 ) -> np.ndarray:
@@ -59,9 +66,7 @@ def gyro_heading_at(
     outside ``[t_s[0], t_s[-1]]`` give NaN.
     """
     t = np.asarray(t_s, dtype=float)
-    k = np.asarray(gyro_scale_correction, dtype=float)
-    w = (1.0 + k) * (np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float))
-    heading = integrate_yaw_rate(t, w)
+    heading = integrate_yaw_rate(t, calibrated_yaw_rate(yaw_rate_radps, bias_radps, gyro_scale_correction))
     tq = np.asarray(t_query_s, dtype=float)
     out = np.interp(tq, t, heading)
     return np.where((tq >= t[0]) & (tq <= t[-1]), out, np.nan)
@@ -97,8 +102,7 @@ def dead_reckon(
     """
     t = np.asarray(t_s, dtype=float)
     v = np.asarray(wheel_speed_mps, dtype=float) * np.asarray(scale, dtype=float)
-    k = np.asarray(gyro_scale_correction, dtype=float)
-    w = (1.0 + k) * (np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float))
+    w = calibrated_yaw_rate(yaw_rate_radps, bias_radps, gyro_scale_correction)
     _check_series(t, {"wheel_speed_mps * scale": v, "calibrated yaw rate": w})
     p0 = np.asarray(p0_enu_m, dtype=float).ravel()
     if p0.size not in (2, 3) or not np.isfinite(p0).all() or not np.isfinite(yaw0_rad):

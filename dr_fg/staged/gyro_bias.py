@@ -128,14 +128,18 @@ def standstill_mask(t_s, wheel_speed_mps, min_s: float) -> np.ndarray:
 @dataclass(frozen=True)
 class _Information:
     """Fixed parts of the normal equations at each reference time: the standstill sums (information
-    ``G`` and ``G * mean rate``) of the samples up to it, the prior information of the bias and of the
-    scale correction, and how many unknowns are solved (2 without the scale correction, else 3)."""
+    ``G`` and ``G * mean rate``) of the samples up to it, and the prior information of the bias and of
+    the scale correction (0: not estimated)."""
 
     G: np.ndarray
     GR: np.ndarray
     prior: float
     scale_prior: float
-    n_unknowns: int
+
+    @property
+    def n_unknowns(self) -> int:
+        """(h0, b) without the scale correction, (h0, b, k) with it."""
+        return 3 if self.scale_prior > 0.0 else 2
 
 
 def _normal_sums(x: np.ndarray, e: np.ndarray, weight: np.ndarray, accepted: np.ndarray):
@@ -224,7 +228,7 @@ def fit_gyro_bias(
     # The scale correction multiplies the bias-corrected rate, so its column is the angle turned by the
     # rate less the bias-only fit's online bias (the raw angle would carry the bias's drift, which is
     # collinear with the time column when the bias is large).
-    first = _fit(t, rate, rt, ref, speed, still, cfg.model_copy(update={"scale_prior_sigma": 0.0}), None)
+    first = _fit(t, rate, rt, ref, speed, still, cfg, None)
     known = np.flatnonzero(np.isfinite(first.bias_online))
     bias = first.bias_at(t, float(first.bias_online[known[0]]))
     try:
@@ -253,7 +257,6 @@ def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBia
         cum_gr[upto + 1],
         1.0 / cfg.bias_prior_sigma_radps**2,
         0.0 if turned is None else 1.0 / cfg.scale_prior_sigma**2,
-        2 if turned is None else 3,
     )
 
     H = gyro_heading_at(t, rate, rt)
