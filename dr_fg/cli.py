@@ -114,6 +114,10 @@ def simulate(
     gyro_scale_error: Annotated[
         float, typer.Option(help="Scale-factor error of the CAN yaw rate (0.01: it reads 1 % high).")
     ] = 0.0,
+    antenna_lever_arm: Annotated[
+        str | None,
+        typer.Option(help="GNSS antenna in the body frame, 'x,y,z' in m (default 0,0,1.5)."),
+    ] = None,
 ) -> None:
     """Simulate an urban-canyon drive in the dr-fg/1 format."""
     from dr_fg.sim import simulate as run_simulation
@@ -129,6 +133,7 @@ def simulate(
         camera=not no_camera,
         camera_focal_error=camera_focal_error,
         gyro_scale_error=gyro_scale_error,
+        antenna_lever_arm_m=None if antenna_lever_arm is None else antenna_lever_arm.split(","),
     )
     typer.echo(f"wrote {path}")
 

@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dr_fg import __version__
+from dr_fg.antenna import body_motion
 from dr_fg.errors import ConfigError, DataError, DrFgError
 from dr_fg.evaluate import availability, evaluate_trajectory, reference_trajectory
 from dr_fg.frames import mounting_change
@@ -132,8 +133,9 @@ class RunContext:
         return self._cache["tc"]
 
     def conventional_fixes(self):
-        """Conventional Doppler headings that pass the acceptance tests (the same set calibrates)."""
-        return accepted_conventional(self.gnss, self.config)[0]
+        """Conventional Doppler headings of the body that pass the acceptance tests (the same set
+        calibrates), turned from the antenna's course by the calibrated yaw rate."""
+        return accepted_conventional(self.drive, self.gnss, self.config, self.calibrated_can()[1])[0]
 
     def vo(self):
         if "vo" not in self._cache:
@@ -145,15 +147,27 @@ class RunContext:
         return Trajectory(res.t_s, res.p_enu_m, res.R_enu_body)
 
 
-def accepted_conventional(gnss: GnssProducts, config: RunConfig):
-    """The conventional Doppler fixes with the run's acceptance applied, and their quality figures:
-    ``(HeadingFixes, FixQuality)``."""
+def accepted_conventional(drive: Drive, gnss: GnssProducts, config: RunConfig, yaw_rate_radps: np.ndarray):
+    """The conventional Doppler fixes as body headings with the run's acceptance applied.
+
+    A fix measures the antenna's velocity; with the yaw rate at the CAN times (rad/s) and the drive's
+    lever arm it gives the body origin's speed and heading (:func:`dr_fg.antenna.body_motion`). A fix
+    whose antenna speed no forward travel explains counts as invalid.
+
+    Returns
+    -------
+    ``(HeadingFixes, FixQuality, body speed (E,) m/s, valid (E,) bool)``: the headings are not wrapped
+    (the course less the offset), and the acceptance tests judge the antenna's own velocity.
+    """
     v = gnss.velocity
+    w = np.interp(v.t_gps_s, drive.can.t_s, yaw_rate_radps)
+    speed, heading = body_motion(v.speed_mps, v.heading_rad, w, drive.antenna_lever_arm_m)
+    valid = v.valid & np.isfinite(speed)
     quality = staged.velocity_quality(v, gnss.R_ecef_enu)
     fixes = staged.conventional_fixes(
-        v.t_gps_s, v.heading_rad, v.speed_mps, v.valid, config=config.conventional, quality=quality
+        v.t_gps_s, heading, v.speed_mps, valid, config=config.conventional, quality=quality
     )
-    return fixes, quality
+    return fixes, quality, speed, valid
 
 
 def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibration:
@@ -163,13 +177,14 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     (zero wheel speed). Before the first estimate, ``config.calibration_start`` applies. Where the
     references do not suffice, the scale stays 1 and the bias 0, and the diagnostics say so."""
     v, can = gnss.velocity, drive.can
-    fixes, quality = accepted_conventional(gnss, config)
+    # the gyro bias is not known yet; it turns the lever arm's course offset by ~0.1 deg at most
+    fixes, quality, body_speed, valid = accepted_conventional(drive, gnss, config, can.yaw_rate_radps)
     use = fixes.usable()
-    speed = np.where(use, v.speed_mps, np.nan)
-    heading = np.where(use, v.heading_rad, np.nan)
+    speed = np.where(use, body_speed, np.nan)
+    heading = np.where(use, fixes.heading_rad, np.nan)
     diagnostics: dict = {
         "reference_rejected": staged.rejection_counts(
-            v.speed_mps, v.valid, config=config.conventional, quality=quality
+            v.speed_mps, valid, config=config.conventional, quality=quality
         )
     }
     try:
@@ -244,6 +259,8 @@ def run_tc_heading(ctx: RunContext) -> TcHeadingResult:
         heading,
         g.obs.cn0_dbhz,
         g.el_rad,
+        yaw_rate_radps=np.interp(g.t_gps_s, can.t_s, yaw_rate),
+        lever_arm_body_m=ctx.drive.antenna_lever_arm_m,
         config=ctx.config.tc,
     )
 
@@ -430,7 +447,7 @@ class Pipeline:
 
 def run_arrays(ctx: RunContext) -> dict[str, dict[str, np.ndarray]]:
     """The per-epoch series a results folder keeps for plots and the viewer: file stem -> arrays."""
-    g, v = ctx.gnss, ctx.gnss.velocity
+    g, v, conv = ctx.gnss, ctx.gnss.velocity, ctx.conventional_fixes()
     gnss = {
         "t_gps_s": g.t_gps_s,
         "prn": g.obs.prn,
@@ -439,8 +456,8 @@ def run_arrays(ctx: RunContext) -> dict[str, dict[str, np.ndarray]]:
         "n_visible": g.n_visible(ctx.config.elevation_mask_deg),
         "conv_used": v.used & v.valid[:, None],
         "conv_excluded": v.excluded,
-        "conv_valid": ctx.conventional_fixes().usable(),
-        "conv_heading_rad": v.heading_rad,
+        "conv_valid": conv.usable(),
+        "conv_heading_rad": conv.heading_rad,
     }
     out = {"gnss": gnss}
     if "tc" in ctx._cache:

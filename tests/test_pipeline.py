@@ -114,9 +114,9 @@ def test_calibration_before_its_first_estimate(open_sky):
     assert np.all(causal.wheel_scale[:first] == 1.0)
     # the value held back is the online estimate at the n-th accepted reference, not at the first
     v = gnss.velocity
-    fixes, _ = accepted_conventional(gnss, config)
+    fixes, _, body_speed, _ = accepted_conventional(drive, gnss, config, drive.can.yaw_rate_radps)
     use = fixes.usable()
-    speed, heading = np.where(use, v.speed_mps, np.nan), np.where(use, v.heading_rad, np.nan)
+    speed, heading = np.where(use, body_speed, np.nan), np.where(use, fixes.heading_rad, np.nan)
     can = drive.can
     scale_fit = fit_wheel_scale(can.t_s, can.wheel_speed_mps, v.t_gps_s, speed, config=config.wheel_scale)
     bias_fit = fit_gyro_bias(

@@ -92,9 +92,11 @@ def simulate_gnss(
     drift_slope_mps2: float = 0.03,
     az_rad=None,
     el_rad=None,
+    lever_arm_m=(0.0, 0.0, 1.5),
 ) -> Gnss:
     """Doppler pseudorange rates of ``n_sats`` satellites over a slowly turning sky (azimuths from
-    north clockwise and elevations drawn at random, or the given (n_sats,) arrays, rad)."""
+    north clockwise and elevations drawn at random, or the given (n_sats,) arrays, rad), measured by an
+    antenna at ``lever_arm_m`` in the body frame (it moves at ``(V - omega l_y, omega l_x)`` there)."""
     rng = np.random.default_rng(seed)
     tau = np.arange(0.0, duration_s, 1.0 / rate_hz)
     E = tau.size
@@ -105,8 +107,10 @@ def simulate_gnss(
     los = np.stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)], axis=-1)
     udv = rng.uniform(-700.0, 700.0, n_sats)[None, :] + rng.uniform(-0.2, 0.2, n_sats)[None, :] * tau[:, None]
     clk = np.broadcast_to(rng.uniform(-2.0, 2.0, n_sats), (E, n_sats)).copy()
-    yaw, V = truth.yaw(tau), truth.speed(tau)
-    v_rx = np.stack([V * np.cos(yaw), V * np.sin(yaw), np.zeros(E)], axis=-1)
+    yaw, V, w = truth.yaw(tau), truth.speed(tau), truth.yaw_rate(tau)
+    fwd, left = V - w * lever_arm_m[1], w * lever_arm_m[0]
+    c, s = np.cos(yaw), np.sin(yaw)
+    v_rx = np.stack([c * fwd - s * left, s * fwd + c * left, np.zeros(E)], axis=-1)
     drift = drift0_mps + drift_slope_mps2 * tau
     prr = (
         udv

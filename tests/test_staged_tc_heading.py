@@ -260,6 +260,38 @@ def test_reliability_allows_for_a_gyro_scale_error():
     assert np.all(res.reason[(tau_s > 29.0) & (tau_s < 33.0)] == TcReason.UNRELIABLE)
 
 
+def test_an_antenna_ahead_of_the_rear_axle_is_modelled_in_the_turns():
+    """Antenna 1.5 m ahead of and 0.3 m right of the rear axle, turns of up to 0.3 rad/s at 5-7 m/s:
+    its course runs up to 5 deg off the body heading. Given the yaw rate and the lever arm, the body
+    heading is recovered as well as with the antenna over the axle (0.22 deg at most); without them
+    three in four headings are rejected and those accepted are up to 4.1 deg off."""
+    truth = Truth(yaw_rate_amp_radps=0.3, speed_mps=6.0, speed_amp_mps=1.0)
+    lever = np.array([1.5, -0.3, 1.2])
+    g = simulate_gnss(truth, 60.0, seed=21, lever_arm_m=lever)
+    rate = truth.yaw_rate(g.t_gps_s - T0_GPS_S)
+    gyro = np.unwrap(g.true_yaw_rad) + 0.7
+    modelled = tc_heading(**g.inputs(g.true_speed_mps, gyro), yaw_rate_radps=rate, lever_arm_body_m=lever)
+    settled = g.t_gps_s - T0_GPS_S > 6.0
+    assert modelled.accepted[settled].mean() > 0.95
+    assert np.abs(heading_error_deg(modelled, g)[modelled.accepted]).max() < 0.3
+    ignored = run(g, gyro_rad=gyro)
+    err = np.abs(heading_error_deg(ignored, g))
+    assert err[ignored.accepted].max() > 2.0 and ignored.accepted[settled].mean() < 0.5
+    # over the rear axle the two agree to the last bit
+    over = simulate_gnss(truth, 10.0, seed=21)
+    a = tc_heading(
+        **over.inputs(over.true_speed_mps, gyro[:200]),
+        yaw_rate_radps=rate[:200],
+        lever_arm_body_m=[0.0, 0.0, 1.5],
+    )
+    b = run(over, gyro_rad=gyro[:200])
+    assert np.array_equal(a.heading_rad, b.heading_rad, equal_nan=True)
+    with pytest.raises(DataError, match="both"):
+        tc_heading(**g.inputs(g.true_speed_mps, gyro), yaw_rate_radps=rate)
+    with pytest.raises(DataError, match="yaw_rate_radps has shape"):
+        tc_heading(**g.inputs(g.true_speed_mps, gyro), yaw_rate_radps=rate[:5], lever_arm_body_m=lever)
+
+
 def test_weak_signals_and_low_satellites_are_masked():
     g = simulate_gnss(Truth(), 4.0, seed=9)
     cn0 = g.cn0_dbhz.copy()

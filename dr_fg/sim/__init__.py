@@ -27,6 +27,7 @@ def simulate(
     camera: bool = True,
     camera_focal_error: float = 0.0,
     gyro_scale_error: float = 0.0,
+    antenna_lever_arm_m: tuple[float, float, float] | None = None,
 ) -> Path:
     """Simulate one drive and write it as a ``dr-fg/1`` folder.
 
@@ -55,6 +56,9 @@ def simulate(
     gyro_scale_error
         Scale-factor error of the CAN yaw rate: it reports (1 + e) times the true rate (recorded in
         ``truth/sensors.json``).
+    antenna_lever_arm_m
+        The GNSS antenna in the body frame (x forward from the rear axle, y left, z up), m; written to
+        ``dataset.toml`` (default: 1.5 m above the rear-axle centre).
 
     Returns
     -------
@@ -80,6 +84,7 @@ def simulate(
         camera=camera,
         camera_focal_error=camera_focal_error,
         gyro_scale_error=gyro_scale_error,
+        antenna_lever_arm_m=antenna_lever_arm_m,
     )
     return write_drive(out_dir, generate(sc))
 

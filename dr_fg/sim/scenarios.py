@@ -10,6 +10,7 @@ Either can instead follow a recorded trajectory, with buildings of the scenario 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -88,6 +89,7 @@ def scenario(
     camera: bool = True,
     camera_focal_error: float = 0.0,
     gyro_scale_error: float = 0.0,
+    antenna_lever_arm_m: tuple[float, float, float] | None = None,
 ) -> Scenario:
     """The resolved parameters of a named scenario.
 
@@ -112,6 +114,9 @@ def scenario(
     gyro_scale_error
         Scale-factor error of the CAN yaw rate (fraction; |e| < 0.1): it reports (1 + e) times the true
         rate.
+    antenna_lever_arm_m
+        The GNSS antenna's position in the body frame (x forward from the rear axle, y left, z up), m,
+        each within 10 m (default: 1.5 m above the rear-axle centre).
 
     Raises
     ------
@@ -130,6 +135,15 @@ def scenario(
         raise ConfigError(f"camera_focal_error must be a fraction in (-0.1, 0.1), got {camera_focal_error!r}")
     if not (isinstance(gyro_scale_error, int | float) and abs(gyro_scale_error) < 0.1):
         raise ConfigError(f"gyro_scale_error must be a fraction in (-0.1, 0.1), got {gyro_scale_error!r}")
+    gnss = GnssParams()
+    if antenna_lever_arm_m is not None:
+        try:
+            lever = tuple(float(v) for v in antenna_lever_arm_m)
+        except (TypeError, ValueError):
+            lever = ()
+        if len(lever) != 3 or not all(math.isfinite(v) and abs(v) <= 10.0 for v in lever):
+            raise ConfigError(f"antenna lever arm must be 3 numbers within 10 m, got {antenna_lever_arm_m!r}")
+        gnss = dataclasses.replace(gnss, antenna_lever_arm_m=lever)
     for what, p in (("trajectory", trajectory), ("nav", nav)):
         if p is not None and not Path(p).is_file():
             raise ConfigError(f"{what} file {p} does not exist")
@@ -138,6 +152,7 @@ def scenario(
         seed=seed,
         route=route,
         buildings=None if name == "open-sky" else BuildingParams(),
+        gnss=gnss,
         camera=CameraParams(focal_error=float(camera_focal_error)),
         can=CanParams(gyro_scale_error=float(gyro_scale_error)),
         camera_enabled=bool(camera),

@@ -14,6 +14,8 @@ in ENU)::
 Writing ``theta_j = theta0 - dH_j`` the model is linear in ``z = ((1 + eps) cos theta0, (1 + eps) sin
 theta0, rho0, alpha)``: ``y = phi . z`` with ``phi = (a, b, 1, -tau)``, ``a = -V (u^E cos dH - u^N sin
 dH)``, ``b = -V (u^E sin dH + u^N cos dH)``. The window is solved by :mod:`dr_fg.staged.tc_window`.
+Given the yaw rate and the antenna's lever arm, ``V_j`` and ``theta_j`` are the antenna's horizontal
+speed and course, ``theta_j + beta_j`` (:mod:`dr_fg.antenna`), and ``theta0`` stays the body heading.
 
 Error model. Besides the white noise ``n_ji`` (``sigma^2 = sigma_floor^2 + cn0_coeff 10^(-cn0 / 10)``)
 two errors do not average out over a window; the model carries both, so that the heading's sigma
@@ -72,6 +74,7 @@ import numpy as np
 from pydantic import Field
 from scipy.stats import chi2 as chi2_dist
 
+from dr_fg.antenna import antenna_motion
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
 from dr_fg.staged.config import StagedConfig
@@ -217,9 +220,10 @@ def _check_inputs(t: np.ndarray, arrays: dict[str, np.ndarray]) -> None:
         "el_rad": (E, S),
         "speed_mps": (E,),
         "gyro_heading_rad": (E,),
+        "yaw_rate_radps": (E,),
     }
     for name, shape in want.items():
-        if arrays[name].shape != shape:
+        if name in arrays and arrays[name].shape != shape:
             raise DataError(f"{name} has shape {arrays[name].shape}, expected {shape}")
 
 
@@ -263,9 +267,11 @@ def gross_outliers(t_s, y, usable, window_s: float, threshold: float) -> np.ndar
     return usable & (np.isfinite(vals).sum(1) >= 3) & (np.abs(y - med) > threshold)
 
 
-def _features(t, k, jc, uE, uN, V, H) -> np.ndarray:
-    """Model rows ``phi = (a, b, 1, -tau)`` (n, m, S, 4) of the module text for current epochs ``k``."""
-    dH = (H[k][:, None] - H[jc])[..., None]
+def _features(t, k, jc, uE, uN, V, H, beta) -> np.ndarray:
+    """Model rows ``phi = (a, b, 1, -tau)`` (n, m, S, 4) of the module text for current epochs ``k``,
+    with ``V`` the antenna's speed and ``beta`` its course offset (:mod:`dr_fg.antenna`): epoch ``j``'s
+    antenna travels at ``theta0 - (H_k - H_j - beta_j)``."""
+    dH = (H[k][:, None] - H[jc] - beta[jc])[..., None]
     tau = t[k][:, None] - t[jc]
     cd, sd, Vj = np.cos(dH), np.sin(dH), V[jc][..., None]
     a = -Vj * (uE[jc] * cd - uN[jc] * sd)
@@ -312,6 +318,8 @@ def tc_heading(
     cn0_dbhz,
     el_rad,
     *,
+    yaw_rate_radps=None,
+    lever_arm_body_m=None,
     config: TcHeadingConfig | None = None,
 ) -> TcHeadingResult:
     """Estimate the absolute heading at every GNSS epoch from a window of Doppler measurements.
@@ -328,6 +336,11 @@ def tc_heading(
         offset), radians, continuous (not wrapped).
     cn0_dbhz : (E, S) C/N0, dB-Hz (weights, satellite error model and mask).
     el_rad : (E, S) satellite elevation, rad (mask).
+    yaw_rate_radps, lever_arm_body_m : (E,) calibrated yaw rate at the epochs (rad/s) and (3,) the
+        antenna's position in the body frame (m), both or neither: with them the window models the
+        antenna's own velocity, which in a turn runs off the body heading when the antenna is not above
+        the rear axle (:mod:`dr_fg.antenna`); ``eps`` then scales the antenna's whole speed (its turn
+        term ``omega l_x`` is wheel-independent, but ``eps`` is below 1 % and the term below 1 m/s).
     config : estimator settings.
 
     Returns
@@ -349,6 +362,10 @@ def tc_heading(
             "gyro_heading_rad": gyro_heading_rad,
         }.items()
     }
+    if (yaw_rate_radps is None) != (lever_arm_body_m is None):
+        raise DataError("give both yaw_rate_radps and lever_arm_body_m, or neither")
+    if yaw_rate_radps is not None:
+        arrays["yaw_rate_radps"] = np.asarray(yaw_rate_radps, dtype=float)
     _check_inputs(t, arrays)
     E, S = arrays["prr_mps"].shape
     el, cn0, V, Hg = arrays["el_rad"], arrays["cn0_dbhz"], arrays["speed_mps"], arrays["gyro_heading_rad"]
@@ -363,6 +380,7 @@ def tc_heading(
             & (cn0 >= cfg.min_cn0_dbhz)
             & np.isfinite(V)[:, None]
             & np.isfinite(Hg)[:, None]
+            & np.isfinite(arrays.get("yaw_rate_radps", Hg))[:, None]
         )
     outlier = gross_outliers(t, y_all, usable_all, cfg.outlier_window_s, cfg.outlier_threshold_mps)
     cn0_all = np.nan_to_num(cn0)
@@ -372,6 +390,10 @@ def tc_heading(
     y_all = np.where(good, y_all, 0.0)
     uE, uN = np.nan_to_num(arrays["los_enu"][..., 0]), np.nan_to_num(arrays["los_enu"][..., 1])
     V0, H0 = np.nan_to_num(V), np.nan_to_num(Hg)
+    if yaw_rate_radps is None:
+        V_ant, beta = V0, np.zeros(E)
+    else:
+        V_ant, beta = antenna_motion(V0, np.nan_to_num(arrays["yaw_rate_radps"]), lever_arm_body_m)
 
     M = cfg.window_epochs or _epochs_within(t, cfg.window_s)
     span = (M - 0.5) * (float(np.median(np.diff(t))) if E > 1 else 1.0)
@@ -392,7 +414,7 @@ def tc_heading(
         # centre y per window (rho0 absorbs it) so that the sums of squares keep their precision
         y_ref = (w * y).sum((1, 2)) / np.maximum(w.sum((1, 2)), 1e-300)
         s = WindowSums.of(
-            _features(t, k, jc, uE, uN, V0, H0),
+            _features(t, k, jc, uE, uN, V_ant, H0, beta),
             y - y_ref[:, None, None],
             w,
             _bias_information(cn0_all[jc], w > 0, cfg),
