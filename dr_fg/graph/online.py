@@ -248,12 +248,15 @@ class OnlineSmoother:
                 t0 = time.perf_counter()
                 frame = pending_tracks[0] if pending_tracks is not None else -1
                 k = self._add_node(float(t_e[e]), int(epochs[e]), frame, can_e, e, first)
+                # the antenna's turn about the body origin needs the true rate: the raw one's bias
+                # (0.6 deg/s) times a lever arm 1.3 m ahead is 1.4 cm/s sideways, 0.1 deg of heading
+                est = self._last
                 rec = self.builder.doppler(
                     k,
                     self.nodes.segment[k],
                     int(epochs[e]),
                     float(can_e.wheel_speed_mps[e]),
-                    float(can_e.yaw_rate_radps[e]),
+                    (1.0 + est.gyro_scale) * float(can_e.yaw_rate_radps[e]) - est.bias_radps,
                 )
                 if rec is None:
                     n_no_sats += 1
