@@ -237,8 +237,24 @@ def _print_table(metrics: dict) -> None:
             f"{n}: {100 * v['fraction']:.0f}%" for n, v in per_n.items() if v["epochs"] and int(n) > 0
         )
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
-    for line in _mounting_notes(metrics.get("diagnostics", {})):
+    for line in _mounting_notes(metrics.get("diagnostics", {})) + _calibration_notes(metrics):
         console.print(line)
+
+
+def _calibration_notes(metrics: dict) -> list[str]:
+    """A line for each staged calibration that found too few references (its metrics entry is the
+    reason instead of a number): the staged methods then use that CAN stream uncorrected."""
+    cal = metrics.get("calibration", {})
+    notes = []
+    for key, what, stream in (
+        ("wheel_scale", "wheel scale", "speed"),
+        ("gyro_bias_radps", "gyro bias", "yaw rate"),
+    ):
+        if isinstance(cal.get(key), str):
+            notes.append(
+                f"note: the staged {what} is {cal[key]}; the staged methods use the CAN {stream} as it is"
+            )
+    return notes
 
 
 def _mounting_notes(diagnostics: dict) -> list[str]:

@@ -227,3 +227,23 @@ def test_the_table_notes_an_estimated_camera_mounting(capsys, estimator, yaw_deg
     assert (f"note: {estimator} estimated the camera mounting" in out) is noted
     if noted:
         assert f"{yaw_deg:+.2f} deg about body z from T_body_camera (1.03 deg in all" in out
+
+
+def test_the_table_notes_a_calibration_without_references(capsys):
+    """A 1 Hz receiver in the simulated canyon (seed 0) left the wheel-scale fit 6 conventional fixes,
+    none of them with two more within the 1 s variation window."""
+    reason = (
+        "not calibrated: wheel-scale fit: no usable reference speed (76 invalid, 0 below 1.0 m/s, 6 varying)"
+    )
+    metrics = {
+        "drive": {"name": "d"},
+        "methods": {},
+        "calibration": {"wheel_scale": reason, "gyro_bias_radps": -0.003},
+    }
+    _print_table(metrics)
+    out = " ".join(capsys.readouterr().out.split())
+    assert f"note: the staged wheel scale is {reason}; the staged methods use the CAN speed as it is" in out
+    assert "gyro bias" not in out
+    metrics["calibration"] = {"wheel_scale": 1.03, "gyro_bias_radps": -0.003}
+    _print_table(metrics)
+    assert "note:" not in capsys.readouterr().out
