@@ -60,6 +60,17 @@ def test_wheel_scale_is_recovered_and_spikes_are_rejected():
     assert fit.scale_at([t_ref[400] + 0.01])[0] == fit.scale_online[400]
 
 
+def test_wheel_scale_from_a_1_hz_receiver():
+    """The variation window spans at least min_window_samples reference epochs: with a fixed 1 s window
+    a 1 Hz reference never had the three samples the test needs, and the fit raised DataError."""
+    t, wheel, t_ref, ref, spikes, _ = synthetic_speed(0)
+    keep = np.arange(0, t_ref.size, 10)
+    fit = fit_wheel_scale(t, wheel, t_ref[keep], ref[keep])
+    assert fit.scale == pytest.approx(1.035, abs=2e-3)
+    assert not fit.screening.accepted[np.isin(keep, spikes)].any()
+    assert fit.n_used > 0.8 * np.sum(np.interp(t_ref[keep], t, wheel) > 1.0)
+
+
 def test_trailing_median_flags_isolated_outliers_and_thin_windows():
     t = np.arange(10.0)
     x = np.zeros(10)
@@ -400,6 +411,9 @@ def test_rav4_wheel_scale_corrects_the_can_speed(rav4):
     assert rms_after <= 0.06  # measured 0.050
     assert fit.scale == pytest.approx(1.0088, abs=5e-4)
     assert fit.screening.n_rejected_invalid == int((~inside).sum())
+    # the reference at 1 Hz instead of 20 Hz gives the same scale
+    slow = fit_wheel_scale(t_can, can, rav4["t"][::20], ref_speed[::20])
+    assert slow.scale == pytest.approx(fit.scale, abs=1e-3)
 
 
 def test_rav4_gyro_bias_agrees_with_the_segment_bias_stream(rav4):

@@ -134,11 +134,17 @@ def screen_candidates(
     threshold: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Masks (invalid, low speed, varying) of the first three tests of the module text (exclusive,
-    in order) for differences ``d`` (R,) and reference speeds (R,) at times ``ref_t_s`` (R,)."""
+    in order) for differences ``d`` (R,) and reference speeds (R,) at times ``ref_t_s`` (R,).
+
+    The variation window spans at least ``min_count`` reference epochs (``(min_count - 0.5)`` times
+    their median spacing): from a 1 Hz receiver a 1 s window could never hold the three samples the
+    test needs, and every reference failed it."""
     invalid = ~(np.isfinite(d) & np.isfinite(speed))
     low = ~invalid & (speed < min_speed)
     cand = ~invalid & ~low
     varies = np.zeros_like(cand)
+    spacing = float(np.median(np.diff(ref_t_s))) if ref_t_s.size > 1 else 0.0
+    window_s = max(window_s, (min_count - 0.5) * spacing)
     varies[cand] = trailing_median_outliers(ref_t_s[cand], d[cand], window_s, threshold, min_count)
     return invalid, low, varies
 
