@@ -118,6 +118,9 @@ def simulate(
         str | None,
         typer.Option(help="GNSS antenna in the body frame, 'x,y,z' in m (default 0,0,1.5)."),
     ] = None,
+    can_latency: Annotated[
+        float, typer.Option(help="How late the CAN stamps run against GPS time, s (0.05: 50 ms).")
+    ] = 0.0,
 ) -> None:
     """Simulate an urban-canyon drive in the dr-fg/1 format."""
     from dr_fg.sim import simulate as run_simulation
@@ -134,6 +137,7 @@ def simulate(
         camera_focal_error=camera_focal_error,
         gyro_scale_error=gyro_scale_error,
         antenna_lever_arm_m=None if antenna_lever_arm is None else antenna_lever_arm.split(","),
+        can_latency_s=can_latency,
     )
     typer.echo(f"wrote {path}")
 
@@ -237,8 +241,29 @@ def _print_table(metrics: dict) -> None:
             f"{n}: {100 * v['fraction']:.0f}%" for n, v in per_n.items() if v["epochs"] and int(n) > 0
         )
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
-    for line in _mounting_notes(metrics.get("diagnostics", {})) + _calibration_notes(metrics):
+    notes = (
+        _mounting_notes(metrics.get("diagnostics", {})) + _calibration_notes(metrics) + _timing_notes(metrics)
+    )
+    for line in notes:
         console.print(line)
+
+
+def _timing_notes(metrics: dict) -> list[str]:
+    """A line when CAN stamps were moved, or when they run significantly late (or early) and were not."""
+    timing = metrics.get("can_timing")
+    if not timing:
+        return []
+    applied = timing["applied_offset_s"]
+    if applied:
+        return [f"note: the CAN stamps were moved {-1e3 * applied:+.0f} ms (can_time_offset)"]
+    if timing["significant"]:
+        return [
+            f"note: the CAN stamps run {1e3 * timing['estimated_offset_s']:+.0f} +- "
+            f"{1e3 * timing['estimated_sigma_s']:.0f} ms late against the Doppler headings in "
+            f"{len(timing['turns'])} turns; correct can.csv's times, or set can_time_offset = 'estimate' "
+            "(or the offset in s) in a --config file"
+        ]
+    return []
 
 
 def _calibration_notes(metrics: dict) -> list[str]:

@@ -10,12 +10,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dr_fg import __version__
 from dr_fg.antenna import body_motion
+from dr_fg.can_timing import CanTimeOffset, estimate_can_time_offset
 from dr_fg.errors import ConfigError, DataError, DrFgError
 from dr_fg.evaluate import availability, evaluate_trajectory, reference_trajectory
 from dr_fg.frames import mounting_change
@@ -55,6 +57,12 @@ class RunConfig(BaseModel):
         "('first-estimate', for logs processed after the drive) or the prior scale 1 and bias 0 "
         "('prior', strictly causal). In a canyon the first accepted conventional fix can come tens of "
         "seconds into the drive, and a 3 % scale error over that stretch is metres.",
+    )
+    can_time_offset: float | Literal["estimate"] = Field(
+        0.0,
+        description="How late can.csv's stamps run against GPS time, s, taken off them before any method "
+        "runs; 'estimate': the offset estimated from the yaw rate against the Doppler headings in the "
+        "turns (dr_fg.can_timing), taken off where it is significant. Every run reports the estimate.",
     )
     velocity: DopplerVelocityConfig = DopplerVelocityConfig()
     wheel_scale: WheelScaleConfig = WheelScaleConfig()
@@ -168,6 +176,45 @@ def accepted_conventional(drive: Drive, gnss: GnssProducts, config: RunConfig, y
         v.t_gps_s, heading, v.speed_mps, valid, config=config.conventional, quality=quality
     )
     return fixes, quality, speed, valid
+
+
+def can_time_offset(drive: Drive, gnss: GnssProducts, config: RunConfig) -> CanTimeOffset:
+    """How late the drive's CAN stamps run, from its yaw rate against the accepted conventional Doppler
+    headings in the turns (:func:`dr_fg.can_timing.estimate_can_time_offset`)."""
+    fixes = accepted_conventional(drive, gnss, config, drive.can.yaw_rate_radps)[0]
+    use = fixes.usable()
+    return estimate_can_time_offset(
+        drive.can.t_s, drive.can.yaw_rate_radps, fixes.t_s[use], fixes.heading_rad[use]
+    )
+
+
+def applied_can_time_offset(timing: CanTimeOffset, config: RunConfig) -> float:
+    """The offset taken off the CAN stamps, s: the configured one, or with 'estimate' the estimate where
+    it is significant (else 0)."""
+    if config.can_time_offset != "estimate":
+        return float(config.can_time_offset)
+    return timing.offset_s if timing.significant() else 0.0
+
+
+def can_timing_metrics(timing: CanTimeOffset, applied_s: float) -> dict:
+    """The ``can_timing`` entry of metrics.json (JSON-ready: no NaN or inf)."""
+
+    def finite(x: float):
+        return float(x) if np.isfinite(x) else None
+
+    return {
+        "estimated_offset_s": finite(timing.offset_s),
+        "estimated_sigma_s": finite(timing.sigma_s),
+        "significant": timing.significant(),
+        "turns": [
+            {"t_s": float(t), "offset_s": float(d), "sigma_s": float(s)}
+            for t, d, s in zip(timing.turn_t_s, timing.turn_offset_s, timing.turn_sigma_s, strict=True)
+        ],
+        "references_used": timing.n_used,
+        "references_rejected": timing.n_rejected,
+        "turns_skipped": timing.n_turns_skipped,
+        "applied_offset_s": applied_s,
+    }
 
 
 def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibration:
@@ -382,9 +429,15 @@ class Pipeline:
                 drive.gnss, drive.ephemerides, drive.origin, velocity_config=self.config.velocity
             ),
         )
+        timing = self._timed("can timing", lambda: can_time_offset(drive, gnss, self.config))
+        applied = applied_can_time_offset(timing, self.config)
+        if applied != 0.0:
+            can = drive.can
+            drive = replace(drive, can=replace(can, t_s=can.t_s - applied))
         ctx = RunContext(drive, self.config, gnss, self.progress)
         results = {m: self._timed(m, lambda m=m: METHODS[m](ctx)) for m in self.config.methods}
         metrics = self._evaluate(ctx, results)
+        metrics["can_timing"] = can_timing_metrics(timing, applied)
         out_dir = make_run_dir(out_root)
         self._write(out_dir, ctx, results, metrics)
         return RunOutput(out_dir, results, metrics, dict(self.timings_s))

@@ -247,3 +247,28 @@ def test_the_table_notes_a_calibration_without_references(capsys):
     metrics["calibration"] = {"wheel_scale": 1.03, "gyro_bias_radps": -0.003}
     _print_table(metrics)
     assert "note:" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("timing", "expected"),
+    [
+        ({"applied_offset_s": 0.0, "significant": False}, None),
+        (
+            {
+                "applied_offset_s": 0.0,
+                "significant": True,
+                "estimated_offset_s": 0.0493,
+                "estimated_sigma_s": 0.0006,
+                "turns": [{}, {}, {}],
+            },
+            "note: the CAN stamps run +49 +- 1 ms late against the Doppler headings in 3 turns",
+        ),
+        ({"applied_offset_s": 0.0493, "significant": True}, "note: the CAN stamps were moved -49 ms"),
+    ],
+)
+def test_the_table_notes_the_can_timing(capsys, timing, expected):
+    _print_table({"drive": {"name": "d"}, "methods": {}, "can_timing": timing})
+    out = " ".join(capsys.readouterr().out.split())
+    assert ("note:" in out) is (expected is not None)
+    if expected:
+        assert expected in out

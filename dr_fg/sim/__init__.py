@@ -28,6 +28,7 @@ def simulate(
     camera_focal_error: float = 0.0,
     gyro_scale_error: float = 0.0,
     antenna_lever_arm_m: tuple[float, float, float] | None = None,
+    can_latency_s: float = 0.0,
 ) -> Path:
     """Simulate one drive and write it as a ``dr-fg/1`` folder.
 
@@ -59,6 +60,8 @@ def simulate(
     antenna_lever_arm_m
         The GNSS antenna in the body frame (x forward from the rear axle, y left, z up), m; written to
         ``dataset.toml`` (default: 1.5 m above the rear-axle centre).
+    can_latency_s
+        How late the CAN stamps run against GPS time, s (recorded in ``truth/sensors.json``).
 
     Returns
     -------
@@ -85,6 +88,7 @@ def simulate(
         camera_focal_error=camera_focal_error,
         gyro_scale_error=gyro_scale_error,
         antenna_lever_arm_m=antenna_lever_arm_m,
+        can_latency_s=can_latency_s,
     )
     return write_drive(out_dir, generate(sc))
 

@@ -34,6 +34,7 @@ class CanParams:
     gyro_noise_degps : white noise of the gyro rate, deg/s.
     gyro_quantum_degps : CAN yaw-rate resolution, deg/s.
     gyro_scale_error : scale-factor error of the gyro (fraction): it reports (1 + e) times the true rate.
+    latency_s : the CAN stamps run this late (bus and logger delay): the truth at t is stamped t + latency.
     """
 
     period_s: float = 0.012
@@ -45,6 +46,7 @@ class CanParams:
     gyro_noise_degps: float = 0.05
     gyro_quantum_degps: float = 0.01
     gyro_scale_error: float = 0.0
+    latency_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -104,7 +106,9 @@ def simulate_can(
     gyro_deg = (1.0 + params.gyro_scale_error) * np.degrees(rate) + bias_deg
     gyro_deg = gyro_deg + params.gyro_noise_degps * rng.standard_normal(t.size)
     gyro_deg = np.round(gyro_deg / params.gyro_quantum_degps) * params.gyro_quantum_degps
-    log = CanLog(t_s=t0_gps_s + t, wheel_speed_mps=wheel, yaw_rate_radps=np.radians(gyro_deg))
+    log = CanLog(
+        t_s=t0_gps_s + params.latency_s + t, wheel_speed_mps=wheel, yaw_rate_radps=np.radians(gyro_deg)
+    )
     return log, CanTruth(
         wheel_scale=float(scale), gyro_bias_radps=np.radians(bias_deg), speed_mps=speed, yaw_rate_radps=rate
     )

@@ -90,6 +90,7 @@ def scenario(
     camera_focal_error: float = 0.0,
     gyro_scale_error: float = 0.0,
     antenna_lever_arm_m: tuple[float, float, float] | None = None,
+    can_latency_s: float = 0.0,
 ) -> Scenario:
     """The resolved parameters of a named scenario.
 
@@ -117,6 +118,9 @@ def scenario(
     antenna_lever_arm_m
         The GNSS antenna's position in the body frame (x forward from the rear axle, y left, z up), m,
         each within 10 m (default: 1.5 m above the rear-axle centre).
+    can_latency_s
+        How late the CAN stamps run against GPS time, s (|latency| < 1 s): a bus or logger delay that
+        the data format asks users to remove, and that ``dr-fg run`` estimates.
 
     Raises
     ------
@@ -135,6 +139,8 @@ def scenario(
         raise ConfigError(f"camera_focal_error must be a fraction in (-0.1, 0.1), got {camera_focal_error!r}")
     if not (isinstance(gyro_scale_error, int | float) and abs(gyro_scale_error) < 0.1):
         raise ConfigError(f"gyro_scale_error must be a fraction in (-0.1, 0.1), got {gyro_scale_error!r}")
+    if not (isinstance(can_latency_s, int | float) and abs(can_latency_s) < 1.0):
+        raise ConfigError(f"can_latency_s must be in (-1, 1) s, got {can_latency_s!r}")
     gnss = GnssParams()
     if antenna_lever_arm_m is not None:
         try:
@@ -154,7 +160,7 @@ def scenario(
         buildings=None if name == "open-sky" else BuildingParams(),
         gnss=gnss,
         camera=CameraParams(focal_error=float(camera_focal_error)),
-        can=CanParams(gyro_scale_error=float(gyro_scale_error)),
+        can=CanParams(gyro_scale_error=float(gyro_scale_error), latency_s=float(can_latency_s)),
         camera_enabled=bool(camera),
         camera_scale=float(camera_scale),
         trajectory=None if trajectory is None else str(Path(trajectory).resolve()),

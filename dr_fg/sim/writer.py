@@ -221,6 +221,7 @@ def _truth_files(folder: Path, sim: SimulatedDrive) -> None:
             **camera,
             "wheel_scale": ct.wheel_scale,
             "gyro_scale_error": sim.scenario.can.gyro_scale_error,
+            "can_latency_s": sim.scenario.can.latency_s,
             "gyro_bias_degps": {
                 "start": bias[0],
                 "end": bias[-1],

@@ -1,0 +1,168 @@
+"""The CAN log's time offset against GPS time, from the yaw rate and the Doppler headings in turns.
+
+The data format asks for every time stamp in GPS time, but the bus and a logger's clock often delay the
+car's signals by tens of milliseconds, and in a turn a late yaw rate turns the gyro heading late (20 ms
+at 0.3 rad/s is 0.34 deg). On the simulated Shinjuku drive (seed 0) CAN stamps 20 ms late took
+``imu+gps-tc`` from 0.071 to 0.302 m per 100 m and ``joint-novo`` from 0.042 to 0.208.
+
+Each turn (the yaw rate above ``turn_rate_radps``, runs less than ``merge_gap_s`` apart joined) with the
+reference headings of its ``pad_s`` either side is one estimate. With ``H`` the integrated measured yaw
+rate and ``phi_j`` the reference (body) headings, a CAN log whose stamps run ``delta`` late gives::
+
+    wrap(phi_j - H(t_j)) = h0 + b (t_j - mean t) + delta * omega(t_j) + noise
+
+(``H(t + delta) ~ H(t) + delta omega(t)``; ``h0`` and ``b``, the gyro bias, are the turn's own, so slow
+errors of either stay out). References more than ``rejection_sigmas`` robust standard deviations off a
+turn's fit are left out and counted. A turn's estimate counts where it is plausible (within
+``max_offset_s``, sigma below ``max_turn_sigma_s``). The turns are combined by their weighted mean; its
+sigma is widened by the turns' disagreement beyond their own sigmas, because in a street canyon a
+reflected signal biases the Doppler headings for seconds and the residuals are not white. It takes two
+turns that agree to call an offset significant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dr_fg.errors import DataError
+from dr_fg.frames import wrap_angle
+
+_ROBUST_PASSES = 5
+_UNKNOWNS = 3  # h0, b, delta per turn
+
+
+@dataclass(frozen=True)
+class CanTimeOffset:
+    """The combined estimate ``offset_s`` (CAN stamps minus GPS time, s; positive: the CAN runs late) and
+    its 1-sigma ``sigma_s`` (NaN and inf without a usable turn); per usable turn its time (s), offset
+    (s) and sigma (s); ``n_used`` references entered those fits, ``n_rejected`` were left out as
+    outliers; ``n_turns_skipped`` turns had too few references or an implausible estimate."""
+
+    offset_s: float
+    sigma_s: float
+    turn_t_s: np.ndarray
+    turn_offset_s: np.ndarray
+    turn_sigma_s: np.ndarray
+    n_used: int
+    n_rejected: int
+    n_turns_skipped: int
+
+    def significant(self, min_offset_s: float = 0.01, n_sigma: float = 3.0) -> bool:
+        """Whether at least two turns tell an offset of ``min_offset_s`` or more, ``n_sigma`` sigmas
+        from zero."""
+        return (
+            self.turn_offset_s.size >= 2
+            and abs(self.offset_s) >= min_offset_s
+            and abs(self.offset_s) > n_sigma * self.sigma_s
+        )
+
+
+def _integrated(t: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """Trapezoidal integral of ``rate`` over ``t`` from the first sample."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
+
+
+def _turns(
+    t: np.ndarray, rate: np.ndarray, turn_rate: float, merge_gap_s: float
+) -> list[tuple[float, float]]:
+    """(start, end) times of the runs of ``|rate| > turn_rate``, runs closer than ``merge_gap_s`` joined."""
+    idx = np.flatnonzero(np.abs(rate) > turn_rate)
+    if idx.size == 0:
+        return []
+    runs = np.split(idx, np.flatnonzero(np.diff(t[idx]) > merge_gap_s) + 1)
+    return [(float(t[r[0]]), float(t[r[-1]])) for r in runs]
+
+
+def _fit_turn(tt, e, om, rejection_sigmas: float):
+    """Robust least squares of one turn's model; (delta, sigma, used mask) or None if it is singular or
+    leaves fewer than three degrees of freedom."""
+    A = np.stack([np.ones_like(tt), tt - tt.mean(), om], axis=1)
+    used = np.ones(tt.size, dtype=bool)
+    for _ in range(_ROBUST_PASSES):
+        if used.sum() - _UNKNOWNS < 3:
+            return None
+        x, *_ = np.linalg.lstsq(A[used], e[used], rcond=None)
+        r = e - A @ x
+        spread = 1.4826 * np.median(np.abs(r[used] - np.median(r[used])))
+        now = np.abs(r) <= rejection_sigmas * max(spread, 1e-12)
+        if np.array_equal(now, used):
+            break
+        used = now
+    dof = int(used.sum()) - _UNKNOWNS
+    normal = A[used].T @ A[used]
+    if dof < 3 or np.linalg.matrix_rank(normal) < _UNKNOWNS:
+        return None
+    variance = float(np.sum(r[used] ** 2)) / dof
+    return float(x[2]), float(np.sqrt(variance * np.linalg.inv(normal)[2, 2])), used
+
+
+def estimate_can_time_offset(
+    can_t_s,
+    yaw_rate_radps,
+    ref_t_s,
+    ref_heading_rad,
+    *,
+    turn_rate_radps: float = 0.1,
+    merge_gap_s: float = 2.0,
+    pad_s: float = 3.0,
+    min_references: int = 8,
+    rejection_sigmas: float = 3.0,
+    max_offset_s: float = 0.5,
+    max_turn_sigma_s: float = 0.2,
+) -> CanTimeOffset:
+    """Estimate how late the CAN stamps run from the yaw rate against reference headings in the turns.
+
+    Parameters
+    ----------
+    can_t_s, yaw_rate_radps : (N,) CAN stamps (s, increasing) and measured yaw rate (rad/s, body z).
+    ref_t_s, ref_heading_rad : (R,) times (s, the GPS time base) and body headings (ENU yaw, rad, any
+        wrapping) of the references; NaN headings are skipped.
+    turn_rate_radps, merge_gap_s, pad_s : what a turn is (module text), rad/s and s.
+    min_references : references a turn needs.
+    rejection_sigmas : outlier threshold in robust (MAD) standard deviations.
+    max_offset_s, max_turn_sigma_s : a turn's estimate beyond either is skipped (the model is linear in
+        the offset, and a turn with too few references off the straights tells nothing), s.
+
+    Returns
+    -------
+    CanTimeOffset (offset NaN, sigma inf where no turn could be used).
+
+    Raises
+    ------
+    DataError
+        CAN times not increasing or not matching the yaw rate, or reference arrays of unequal shape.
+    """
+    t = np.asarray(can_t_s, dtype=float)
+    w = np.asarray(yaw_rate_radps, dtype=float)
+    rt = np.asarray(ref_t_s, dtype=float)
+    ref = np.asarray(ref_heading_rad, dtype=float)
+    if t.ndim != 1 or w.shape != t.shape or t.size < 2 or np.any(np.diff(t) <= 0):
+        raise DataError("CAN time offset: the CAN times must increase and match the yaw rate samples")
+    if rt.ndim != 1 or ref.shape != rt.shape:
+        raise DataError(f"CAN time offset: reference times {rt.shape} and headings {ref.shape} differ")
+    H = _integrated(t, w)
+    found, n_used, n_rejected, skipped = [], 0, 0, 0
+    for start, end in _turns(t, w, turn_rate_radps, merge_gap_s):
+        m = (rt >= max(start - pad_s, t[0])) & (rt <= min(end + pad_s, t[-1])) & np.isfinite(ref)
+        fit = None
+        if m.sum() >= min_references:
+            tt = rt[m]
+            e = np.unwrap(wrap_angle(ref[m] - np.interp(tt, t, H)))
+            fit = _fit_turn(tt, e, np.interp(tt, t, w), rejection_sigmas)
+        if fit is None or abs(fit[0]) > max_offset_s or fit[1] > max_turn_sigma_s:
+            skipped += 1
+            continue
+        found.append((0.5 * (start + end), fit[0], fit[1]))
+        n_used += int(fit[2].sum())
+        n_rejected += int((~fit[2]).sum())
+    if not found:
+        return CanTimeOffset(np.nan, np.inf, *(np.zeros(0) for _ in range(3)), n_used, n_rejected, skipped)
+    tc, d, s = (np.array(col) for col in zip(*found, strict=True))
+    weight = 1.0 / s**2
+    mean = float(np.sum(weight * d) / np.sum(weight))
+    chi2 = float(np.sum(weight * (d - mean) ** 2))
+    widen = np.sqrt(max(1.0, chi2 / (d.size - 1))) if d.size > 1 else 1.0
+    sigma = float(widen / np.sqrt(np.sum(weight)))
+    return CanTimeOffset(mean, sigma, tc, d, s, n_used, n_rejected, skipped)

@@ -1,0 +1,172 @@
+"""The CAN time-offset estimate (dr_fg.can_timing) on seeded synthetic drives: against an exact search
+over shifted logs, a mirror invariance, outliers, a drive without turns and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dr_fg.can_timing import _integrated, estimate_can_time_offset
+from dr_fg.errors import DataError
+from dr_fg.frames import wrap_angle
+
+T0 = 1_400_000_000.0
+
+
+def true_rate(t_rel, turns_at=(20.0, 55.0, 90.0, 125.0)):
+    """Four 90-degree turns of 6 s (a raised-cosine rate), straight between, and a 0.2 deg/s bias drift."""
+    rate = np.zeros_like(t_rel)
+    for k, start in enumerate(turns_at):
+        inside = (t_rel >= start) & (t_rel <= start + 6.0)
+        sign = 1.0 if k % 2 == 0 else -1.0
+        rate[inside] += sign * (np.pi / 2 / 6.0) * (1.0 - np.cos(2 * np.pi * (t_rel[inside] - start) / 6.0))
+    return rate
+
+
+def drive(offset_s, seed, *, heading_noise_deg=0.3, turns=True):
+    """CAN at 100 Hz whose stamps run ``offset_s`` late (truth at t stamped t + offset), with a gyro
+    bias and noise; reference headings at 10 Hz, a random 40 % of them, with noise."""
+    rng = np.random.default_rng(seed)
+    t_can = T0 + np.arange(0.0, 150.0, 0.01)
+    t_true = t_can - offset_s
+    rate = true_rate(t_true - T0) if turns else np.zeros_like(t_true)
+    measured = rate + np.radians(0.3) + np.radians(0.05) * rng.standard_normal(t_can.size)
+    t_ref = T0 + np.arange(1.0, 149.0, 0.1)
+    t_ref = t_ref[rng.random(t_ref.size) < 0.4]
+    fine = T0 + np.arange(-1.0, 151.0, 0.001)
+    heading = 1.0 + np.interp(t_ref, fine, _integrated(fine, true_rate(fine - T0) if turns else 0 * fine))
+    heading = heading + np.radians(heading_noise_deg) * rng.standard_normal(t_ref.size)
+    return t_can, measured, t_ref, wrap_angle(heading)
+
+
+def exact_offset(t_can, rate, t_ref, heading, grid_s):
+    """The offset minimising the residual of each turn's own intercept and slope when the CAN log is
+    shifted by it (no linearisation in the offset): a grid search over whole logs."""
+    costs = []
+    for d in grid_s:
+        H = np.interp(t_ref, t_can - d, _integrated(t_can, rate))
+        e = np.unwrap(wrap_angle(heading - H))
+        cost = 0.0
+        for start in (20.0, 55.0, 90.0, 125.0):
+            m = (t_ref >= T0 + start - 3.0) & (t_ref <= T0 + start + 9.0)
+            A = np.stack([np.ones(m.sum()), t_ref[m] - t_ref[m].mean()], axis=1)
+            r = e[m] - A @ np.linalg.lstsq(A, e[m], rcond=None)[0]
+            cost += float(r @ r)
+        costs.append(cost)
+    return grid_s[int(np.argmin(costs))]
+
+
+@pytest.mark.parametrize("offset_s", [0.0, 0.05, -0.08])
+def test_the_offset_is_that_of_an_exact_search_and_of_the_truth(offset_s):
+    t_can, rate, t_ref, heading = drive(offset_s, seed=3)
+    est = estimate_can_time_offset(t_can, rate, t_ref, heading)
+    assert est.turn_offset_s.size == 4 and est.n_turns_skipped == 0
+    assert abs(est.offset_s - offset_s) < 3 * est.sigma_s
+    assert est.sigma_s < 0.006
+    grid = np.arange(-0.15, 0.15, 0.0005)
+    assert est.offset_s == pytest.approx(exact_offset(t_can, rate, t_ref, heading, grid), abs=0.002)
+    assert est.significant() is (offset_s != 0.0)
+
+
+def test_a_mirrored_drive_gives_the_same_offset():
+    t_can, rate, t_ref, heading = drive(0.05, seed=5)
+    a = estimate_can_time_offset(t_can, rate, t_ref, heading)
+    b = estimate_can_time_offset(t_can, -rate, t_ref, -heading)
+    assert b.offset_s == pytest.approx(a.offset_s, abs=1e-9)
+    assert b.sigma_s == pytest.approx(a.sigma_s, rel=1e-6)
+
+
+def test_outlying_headings_are_left_out_and_counted():
+    t_can, rate, t_ref, heading = drive(0.05, seed=7)
+    # the turns' windows: where the measured rate exceeds 0.1 rad/s, and 3 s either side
+    fast = t_can[np.abs(rate) > 0.1]
+    runs = np.split(fast, np.flatnonzero(np.diff(fast) > 2.0) + 1)
+    turns = np.zeros(t_ref.size, dtype=bool)
+    for run in runs:
+        turns |= (t_ref >= run[0] - 3.0) & (t_ref <= run[-1] + 3.0)
+    assert len(runs) == 4
+    bad = np.random.default_rng(0).choice(np.flatnonzero(turns), 12, replace=False)
+    heading = heading.copy()
+    heading[bad] += np.radians(5.0) * np.sign(np.sin(bad))
+    est = estimate_can_time_offset(t_can, rate, t_ref, heading)
+    assert est.n_rejected >= 12
+    assert est.n_used + est.n_rejected == np.count_nonzero(turns)
+    assert abs(est.offset_s - 0.05) < 3 * est.sigma_s
+
+
+def test_turns_that_disagree_widen_the_sigma():
+    """Turn 2's headings lag by 60 ms as though the CAN were late there alone (a reference error that
+    follows the turn): its estimate moves far beyond its own sigma, and the combined sigma widens by
+    the disagreement."""
+    t_can, rate, t_ref, heading = drive(0.0, seed=9, heading_noise_deg=0.1)
+    clean = estimate_can_time_offset(t_can, rate, t_ref, heading)
+    second = (t_ref >= T0 + 50.0) & (t_ref <= T0 + 66.0)
+    biased = heading + np.where(second, 0.06 * true_rate(t_ref - T0), 0.0)
+    est = estimate_can_time_offset(t_can, rate, t_ref, biased)
+    assert abs(est.turn_offset_s[1]) > 5 * est.turn_sigma_s[1]
+    assert est.sigma_s > 3 * clean.sigma_s
+    assert not est.significant()
+
+
+def test_a_drive_without_turns_tells_nothing():
+    t_can, rate, t_ref, heading = drive(0.05, seed=11, turns=False)
+    est = estimate_can_time_offset(t_can, rate, t_ref, heading)
+    assert np.isnan(est.offset_s) and est.sigma_s == np.inf and est.turn_offset_s.size == 0
+    assert not est.significant()
+    # one turn alone is never significant, however precise
+    t_can, rate, t_ref, heading = drive(0.05, seed=11)
+    one = t_ref < T0 + 40.0
+    est = estimate_can_time_offset(t_can, rate, t_ref[one], heading[one])
+    assert est.turn_offset_s.size == 1 and est.n_turns_skipped == 3 and not est.significant()
+
+
+def test_bad_input_raises():
+    t_can, rate, t_ref, heading = drive(0.0, seed=1)
+    with pytest.raises(DataError, match="CAN times"):
+        estimate_can_time_offset(t_can[::-1], rate, t_ref, heading)
+    with pytest.raises(DataError, match="CAN times"):
+        estimate_can_time_offset(t_can, rate[:-1], t_ref, heading)
+    with pytest.raises(DataError, match="reference times"):
+        estimate_can_time_offset(t_can, rate, t_ref, heading[:-1])
+
+
+@pytest.fixture(scope="module")
+def late_can(tmp_path_factory):
+    """An open-sky drive (seed 0, no camera) whose CAN stamps run 50 ms late."""
+    from dr_fg.sim import simulate
+
+    return simulate(
+        "open-sky", tmp_path_factory.mktemp("late") / "drive", seed=0, camera=False, can_latency_s=0.05
+    )
+
+
+def test_a_run_estimates_the_offset_and_takes_it_off_when_asked(late_can, tmp_path):
+    """Measured: estimate +49 +- 1 ms (three turns); imu+gps-tc 0.468 m per 100 m as logged, 0.022 with
+    can_time_offset = 'estimate' (0.021 on the same drive without the delay)."""
+    import json
+
+    from dr_fg.pipeline import Pipeline, RunConfig
+
+    assert json.loads((late_can / "truth" / "sensors.json").read_text())["can_latency_s"] == 0.05
+    as_logged = Pipeline(late_can, RunConfig.build(methods=("imu+gps-tc",))).run(tmp_path / "a").metrics
+    timing = as_logged["can_timing"]
+    assert timing["estimated_offset_s"] == pytest.approx(0.05, abs=3 * timing["estimated_sigma_s"])
+    assert timing["significant"] and timing["applied_offset_s"] == 0.0 and len(timing["turns"]) >= 2
+    assert as_logged["methods"]["imu+gps-tc"]["error_per_100m_m"] > 0.3
+    cfg = RunConfig.build(methods=("imu+gps-tc",), can_time_offset="estimate")
+    fixed = Pipeline(late_can, cfg).run(tmp_path / "b").metrics
+    assert fixed["can_timing"]["applied_offset_s"] == timing["estimated_offset_s"]
+    assert fixed["methods"]["imu+gps-tc"]["error_per_100m_m"] < 0.03
+    known = Pipeline(late_can, RunConfig.build(methods=("imu+gps-tc",), can_time_offset=0.05)).run(
+        tmp_path / "c"
+    )
+    assert known.metrics["methods"]["imu+gps-tc"]["error_per_100m_m"] < 0.03
+
+
+def test_the_simulated_latency_is_checked():
+    from dr_fg.errors import ConfigError
+    from dr_fg.sim.scenarios import scenario
+
+    assert scenario("open-sky", can_latency_s=-0.02).can.latency_s == -0.02
+    with pytest.raises(ConfigError, match="can_latency_s"):
+        scenario("open-sky", can_latency_s=1.5)
