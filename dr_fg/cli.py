@@ -121,6 +121,7 @@ def simulate(
     can_latency: Annotated[
         float, typer.Option(help="How late the CAN stamps run against GPS time, s (0.05: 50 ms).")
     ] = 0.0,
+    gnss_rate: Annotated[float, typer.Option(help="GNSS observation rate, Hz (0.2-50).")] = 20.0,
 ) -> None:
     """Simulate an urban-canyon drive in the dr-fg/1 format."""
     from dr_fg.sim import simulate as run_simulation
@@ -138,6 +139,7 @@ def simulate(
         gyro_scale_error=gyro_scale_error,
         antenna_lever_arm_m=None if antenna_lever_arm is None else antenna_lever_arm.split(","),
         can_latency_s=can_latency,
+        gnss_rate_hz=gnss_rate,
     )
     typer.echo(f"wrote {path}")
 

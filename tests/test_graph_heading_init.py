@@ -60,3 +60,50 @@ def test_clock_drift_at_start(open_sky):  # noqa: F811
 def test_no_motion_raises(open_sky):  # noqa: F811
     with pytest.raises(EstimationError, match="never moves"):
         init_for(open_sky, wheel_scale=0.0)
+
+
+def test_an_antenna_ahead_of_the_rear_axle_is_modelled_in_a_turn():
+    """Synthetic Doppler of an antenna 1.5 m ahead of the axle through a 0.3 rad/s swing: with its speed
+    and course offset (dr_fg.antenna) the start heading is 0.02 deg off; taking the antenna's course for
+    the body's, 3.1 deg."""
+    from test_staged_synthetic import T0_GPS_S, Truth, simulate_gnss
+
+    from dr_fg.antenna import antenna_motion
+    from dr_fg.graph.doppler import DopplerRows
+
+    truth = Truth(
+        yaw_rate_amp_radps=0.3, yaw_rate_freq_radps=2 * np.pi / 10.0, speed_mps=5.0, speed_amp_mps=0.0
+    )
+    lever = np.array([1.5, 0.0, 1.2])
+    g = simulate_gnss(truth, 12.0, seed=4, lever_arm_m=lever, noise_mps=0.02)
+    t = g.t_gps_s
+    rate = truth.yaw_rate(t - T0_GPS_S)
+    rows = DopplerRows(
+        np.isfinite(g.prr_mps),
+        np.full(g.prr_mps.shape, 0.05),
+        g.prr_mps - g.los_dot_sat_vel_mps + g.sat_clock_drift_mps,
+        0,
+    )
+    gyro = np.unwrap(g.true_yaw_rad) + 0.4
+    config = HeadingInitConfig(moving_time_s=8.0, grid_step_deg=0.5)
+
+    def error_deg(speed, offset):
+        init = initial_heading(
+            t,
+            rows,
+            g.los_enu,
+            speed,
+            gyro,
+            float(t[0]),
+            float(gyro[0]),
+            kernel_k=CONFIG.doppler.kernel_k,
+            config=config,
+            course_offset_rad=offset,
+        )
+        end = int(np.searchsorted(t, init.t_end_s))
+        return abs(np.degrees(wrap_angle(init.heading_end_rad - g.true_yaw_rad[end])))
+
+    antenna_speed, offset = antenna_motion(g.true_speed_mps, rate, lever)
+    assert np.degrees(np.abs(offset)).max() > 4.0
+    assert error_deg(antenna_speed, offset) < 0.3
+    assert error_deg(g.true_speed_mps, None) > 1.0

@@ -174,3 +174,20 @@ def test_clock_bias_integrates_drift():
     tw = np.arange(40) * 0.05
     resid = [w - np.polyval(np.polyfit(tw, w, 1), tw) for w in window]
     assert np.sqrt(np.mean(np.square(resid))) < 0.005
+
+
+def test_the_observation_rate_is_chosen_and_checked(tmp_path):
+    from dr_fg.errors import ConfigError
+    from dr_fg.io import load_drive
+    from dr_fg.sim import simulate
+    from dr_fg.sim.scenarios import scenario
+
+    assert scenario("open-sky").gnss.period_s == 0.05
+    assert scenario("open-sky", gnss_rate_hz=5.0).gnss.period_s == 0.2
+    for bad in (0.1, 60.0, "5"):
+        with pytest.raises(ConfigError, match="gnss_rate_hz"):
+            scenario("open-sky", gnss_rate_hz=bad)
+    drive = load_drive(
+        simulate("open-sky", tmp_path / "d", seed=0, camera=False, gnss_rate_hz=1.0, length_m=100)
+    )
+    assert np.allclose(np.diff(drive.gnss.t_gps_s), 1.0)

@@ -82,6 +82,7 @@ def initial_heading(
     *,
     kernel_k: float,
     config: HeadingInitConfig,
+    course_offset_rad: np.ndarray | None = None,
 ) -> HeadingInit:
     """Grid search for the heading over the first window with motion (see module text).
 
@@ -95,6 +96,8 @@ def initial_heading(
     t0_s, gyro_heading0_rad : time of the first node and the integrated yaw rate there.
     kernel_k : Cauchy width on whitened residuals.
     config : window and grid settings.
+    course_offset_rad : (E,) the antenna's course minus the body heading (:mod:`dr_fg.antenna`), rad;
+        with it ``wheel_speed_mps`` is the antenna's speed. None: the antenna moves with the body origin.
 
     Raises
     ------
@@ -119,8 +122,9 @@ def initial_heading(
             f"only {j.size} usable pseudorange rates in the first {t_s[end] - t_s[0]:.1f} s: "
             "the initial heading is not observable"
         )
+    beta = np.zeros(t_s.size) if course_offset_rad is None else np.asarray(course_offset_rad, dtype=float)
     args = (
-        gyro_heading_rad[j] - gyro_heading_rad[end],
+        gyro_heading_rad[j] - gyro_heading_rad[end] + beta[j],
         wheel_speed_mps[j],
         los_enu[j, i, 0],
         los_enu[j, i, 1],

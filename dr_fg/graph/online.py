@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 import gtsam
 import numpy as np
 
+from dr_fg.antenna import antenna_motion
 from dr_fg.errors import EstimationError
 from dr_fg.graph.builder import DopplerFactorRecord, FactorBuilder, NodeState, node_keys, segment_keys
 from dr_fg.graph.config import JointConfig, SmootherConfig
@@ -193,16 +194,20 @@ class OnlineSmoother:
         self._t0 = float(t_e[0])
         self._hold_until_s = self._t0
 
+        antenna_speed, course_offset = antenna_motion(
+            can_e.wheel_speed_mps, can_e.yaw_rate_radps, inp.lever_arm_body_m
+        )
         init = initial_heading(
             t_e,
             _rows_at(self.rows, epochs),
             g.los_enu[epochs],
-            can_e.wheel_speed_mps,
+            antenna_speed,
             can_e.yaw_rad,
             float(t_e[0]),
             float(can_e.yaw_rad[0]),
             kernel_k=cfg.doppler.kernel_k,
             config=cfg.heading_init,
+            course_offset_rad=course_offset,
         )
         self._hold_until_s = init.t_end_s
         self._stamps.clear()

@@ -29,6 +29,7 @@ def simulate(
     gyro_scale_error: float = 0.0,
     antenna_lever_arm_m: tuple[float, float, float] | None = None,
     can_latency_s: float = 0.0,
+    gnss_rate_hz: float = 20.0,
 ) -> Path:
     """Simulate one drive and write it as a ``dr-fg/1`` folder.
 
@@ -62,6 +63,8 @@ def simulate(
         ``dataset.toml`` (default: 1.5 m above the rear-axle centre).
     can_latency_s
         How late the CAN stamps run against GPS time, s (recorded in ``truth/sensors.json``).
+    gnss_rate_hz
+        GNSS observation rate, Hz.
 
     Returns
     -------
@@ -89,6 +92,7 @@ def simulate(
         gyro_scale_error=gyro_scale_error,
         antenna_lever_arm_m=antenna_lever_arm_m,
         can_latency_s=can_latency_s,
+        gnss_rate_hz=gnss_rate_hz,
     )
     return write_drive(out_dir, generate(sc))
 

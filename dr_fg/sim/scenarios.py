@@ -91,6 +91,7 @@ def scenario(
     gyro_scale_error: float = 0.0,
     antenna_lever_arm_m: tuple[float, float, float] | None = None,
     can_latency_s: float = 0.0,
+    gnss_rate_hz: float = 20.0,
 ) -> Scenario:
     """The resolved parameters of a named scenario.
 
@@ -121,6 +122,8 @@ def scenario(
     can_latency_s
         How late the CAN stamps run against GPS time, s (|latency| < 1 s): a bus or logger delay that
         the data format asks users to remove, and that ``dr-fg run`` estimates.
+    gnss_rate_hz
+        GNSS observation rate, Hz (0.2-50; the paper's receiver gave 20).
 
     Raises
     ------
@@ -141,7 +144,11 @@ def scenario(
         raise ConfigError(f"gyro_scale_error must be a fraction in (-0.1, 0.1), got {gyro_scale_error!r}")
     if not (isinstance(can_latency_s, int | float) and abs(can_latency_s) < 1.0):
         raise ConfigError(f"can_latency_s must be in (-1, 1) s, got {can_latency_s!r}")
+    if not (isinstance(gnss_rate_hz, int | float) and 0.2 <= gnss_rate_hz <= 50.0):
+        raise ConfigError(f"gnss_rate_hz must be in [0.2, 50] Hz, got {gnss_rate_hz!r}")
     gnss = GnssParams()
+    if gnss_rate_hz != 20.0:
+        gnss = dataclasses.replace(gnss, period_s=1.0 / float(gnss_rate_hz))
     if antenna_lever_arm_m is not None:
         try:
             lever = tuple(float(v) for v in antenna_lever_arm_m)
