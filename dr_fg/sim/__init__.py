@@ -6,8 +6,10 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
+from dr_fg.errors import ConfigError
 from dr_fg.io.cache import cache_dir
 
 DEMO_SCENARIO = "shinjuku"
@@ -15,22 +17,7 @@ DEMO_SEED = 0
 DEMO_CAMERA_SCALE = 0.5
 
 
-def simulate(
-    scenario: str,
-    out_dir: str | Path,
-    *,
-    seed: int = 0,
-    length_m: float | None = None,
-    camera_scale: float = 1.0,
-    trajectory: str | Path | None = None,
-    nav: str | Path | None = None,
-    camera: bool = True,
-    camera_focal_error: float = 0.0,
-    gyro_scale_error: float = 0.0,
-    antenna_lever_arm_m: tuple[float, float, float] | None = None,
-    can_latency_s: float = 0.0,
-    gnss_rate_hz: float = 20.0,
-) -> Path:
+def simulate(scenario: str, out_dir: str | Path, **options) -> Path:
     """Simulate one drive and write it as a ``dr-fg/1`` folder.
 
     Parameters
@@ -39,32 +26,12 @@ def simulate(
         ``"shinjuku"`` (high-rise canyon) or ``"open-sky"`` (no buildings).
     out_dir
         The drive folder to create (it must not exist, or be empty).
-    seed
-        Seed of every random draw; the same seed gives byte-identical files.
-    length_m
-        Course length in m (default 500); with ``trajectory``, the length of it to drive.
-    camera_scale
-        Image size relative to 1280 x 960 (0.5 gives 640 x 480).
-    trajectory
-        A ``reference.csv``-style or POS-export trajectory file to drive along instead of a generated
-        course (its GPS times are kept).
-    nav
-        A RINEX broadcast navigation file to use instead of the packaged nominal constellation.
-    camera
-        Render camera frames (False: GNSS, CAN and reference only).
-    camera_focal_error
-        Calibration error of the written focal length: ``dataset.toml`` gets (1 + e) times the focal
-        length the frames were rendered with (the truth keeps the rendered one).
-    gyro_scale_error
-        Scale-factor error of the CAN yaw rate: it reports (1 + e) times the true rate (recorded in
-        ``truth/sensors.json``).
-    antenna_lever_arm_m
-        The GNSS antenna in the body frame (x forward from the rear axle, y left, z up), m; written to
-        ``dataset.toml`` (default: 1.5 m above the rear-axle centre).
-    can_latency_s
-        How late the CAN stamps run against GPS time, s (recorded in ``truth/sensors.json``).
-    gnss_rate_hz
-        GNSS observation rate, Hz.
+    **options
+        The keyword arguments of :func:`dr_fg.sim.scenarios.scenario`: ``seed`` (the same seed gives
+        byte-identical files), ``length_m``, ``camera_scale`` (0.5 gives 640 x 480), ``trajectory``,
+        ``nav``, ``camera``, ``camera_focal_error`` (``dataset.toml`` gets (1 + e) times the rendered
+        focal length), ``gyro_scale_error``, ``antenna_lever_arm_m``, ``can_latency_s``,
+        ``gnss_rate_hz``; what they do is documented there.
 
     Returns
     -------
@@ -74,27 +41,16 @@ def simulate(
     Raises
     ------
     ConfigError, DataError
-        Bad arguments or unusable input files (one-line messages).
+        Bad or unknown arguments, or unusable input files (one-line messages).
     """
     from dr_fg.sim.drive import generate
     from dr_fg.sim.scenarios import scenario as make_scenario
     from dr_fg.sim.writer import write_drive
 
-    sc = make_scenario(
-        scenario,
-        seed=seed,
-        length_m=length_m,
-        camera_scale=camera_scale,
-        trajectory=trajectory,
-        nav=nav,
-        camera=camera,
-        camera_focal_error=camera_focal_error,
-        gyro_scale_error=gyro_scale_error,
-        antenna_lever_arm_m=antenna_lever_arm_m,
-        can_latency_s=can_latency_s,
-        gnss_rate_hz=gnss_rate_hz,
-    )
-    return write_drive(out_dir, generate(sc))
+    unknown = sorted(set(options) - set(inspect.signature(make_scenario).parameters) - {"name"})
+    if unknown:
+        raise ConfigError(f"simulate: unknown option(s) {', '.join(unknown)}")
+    return write_drive(out_dir, generate(make_scenario(scenario, **options)))
 
 
 def demo_drive() -> Path:

@@ -106,13 +106,15 @@ def scenario(
     camera_scale
         Image size relative to 1280 x 960.
     trajectory
-        Recorded trajectory to follow instead of a generated course.
+        A ``reference.csv``-style or POS-export trajectory file to follow instead of a generated course
+        (its GPS times are kept).
     nav
         Broadcast navigation file to use instead of the nominal constellation.
     camera
-        Whether to render camera frames.
+        Whether to render camera frames (False: GNSS, CAN and reference only).
     camera_focal_error
-        Calibration error of the focal length written to ``dataset.toml`` (fraction; |e| < 0.1).
+        Calibration error of the focal length written to ``dataset.toml`` (fraction; |e| < 0.1): it gets
+        (1 + e) times the focal length the frames are rendered with (the truth keeps the rendered one).
     gyro_scale_error
         Scale-factor error of the CAN yaw rate (fraction; |e| < 0.1): it reports (1 + e) times the true
         rate.
