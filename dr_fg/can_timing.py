@@ -12,8 +12,10 @@ rate and ``phi_j`` the reference (body) headings, a CAN log whose stamps run ``d
     wrap(phi_j - H(t_j)) = h0 + b (t_j - mean t) + delta * omega(t_j) + noise
 
 (``H(t + delta) ~ H(t) + delta omega(t)``; ``h0`` and ``b``, the gyro bias, are the turn's own, so slow
-errors of either stay out). References more than ``rejection_sigmas`` robust standard deviations off a
-turn's fit are left out and counted. A turn's estimate counts where it is plausible (within
+errors of either stay out), solved again with ``H`` and ``omega`` taken at ``t + delta`` until the
+step is below 0.1 ms (Gauss-Newton: at 0.1 s the linear model alone is about 5 % short). References
+more than ``rejection_sigmas`` robust standard deviations off a turn's fit are left out and counted.
+A turn's estimate counts where it is plausible (within
 ``max_offset_s``, sigma below ``max_turn_sigma_s``). The turns are combined by their weighted mean; its
 sigma is widened by the turns' disagreement beyond their own sigmas, because in a street canyon a
 reflected signal biases the Doppler headings for seconds and the residuals are not white. It takes two
@@ -30,6 +32,8 @@ from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
 
 _ROBUST_PASSES = 5
+_REFINEMENTS = 6
+_CONVERGED_S = 1e-4
 _UNKNOWNS = 3  # h0, b, delta per turn
 
 
@@ -146,15 +150,21 @@ def estimate_can_time_offset(
     found, n_used, n_rejected, skipped = [], 0, 0, 0
     for start, end in _turns(t, w, turn_rate_radps, merge_gap_s):
         m = (rt >= max(start - pad_s, t[0])) & (rt <= min(end + pad_s, t[-1])) & np.isfinite(ref)
-        fit = None
+        fit, shift = None, 0.0
         if m.sum() >= min_references:
             tt = rt[m]
-            e = np.unwrap(wrap_angle(ref[m] - np.interp(tt, t, H)))
-            fit = _fit_turn(tt, e, np.interp(tt, t, w), rejection_sigmas)
-        if fit is None or abs(fit[0]) > max_offset_s or fit[1] > max_turn_sigma_s:
+            for _ in range(_REFINEMENTS):  # Gauss-Newton: the model is linear in the offset only near it
+                e = np.unwrap(wrap_angle(ref[m] - np.interp(tt + shift, t, H)))
+                fit = _fit_turn(tt, e, np.interp(tt + shift, t, w), rejection_sigmas)
+                if fit is None or abs(shift + fit[0]) > max_offset_s:
+                    break
+                shift += fit[0]
+                if abs(fit[0]) < _CONVERGED_S:
+                    break
+        if fit is None or abs(shift) > max_offset_s or fit[1] > max_turn_sigma_s:
             skipped += 1
             continue
-        found.append((0.5 * (start + end), fit[0], fit[1]))
+        found.append((0.5 * (start + end), shift, fit[1]))
         n_used += int(fit[2].sum())
         n_rejected += int((~fit[2]).sum())
     if not found:

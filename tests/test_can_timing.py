@@ -170,3 +170,43 @@ def test_the_simulated_latency_is_checked():
     assert scenario("open-sky", can_latency_s=-0.02).can.latency_s == -0.02
     with pytest.raises(ConfigError, match="can_latency_s"):
         scenario("open-sky", can_latency_s=1.5)
+
+
+@pytest.fixture(scope="module")
+def adis_drive():
+    """The rtklibexplorer car drive: ADIS16465 yaw rate at 100 Hz (its z axis points up: mounted turned
+    180 deg about x and z from forward-right-down) on the IMU's own clock mapped linearly onto the GPST
+    span of its time tag, and the RTK velocity's course at 4 Hz (fixed solutions above 3 m/s)."""
+    from conftest import shared_path
+
+    folder = shared_path("drives", "rtklibexplorer_drive_0708")
+    imu = np.loadtxt(folder / "imu_1934.csv", delimiter=",")
+    tick = imu[:, 6]
+    start_s = 19 * 3600 + 34 * 60 + 21.854  # GPST second of the day at the first tick
+    t_imu = start_s + (tick - tick[0]) / (tick[-1] - tick[0]) * 548.731
+    rows = [line.split() for line in (folder / "gnss_1934_sf.pos").read_text().splitlines()]
+    rows = [r for r in rows if r and not r[0].startswith("%")]
+    hms = np.array([[float(x) for x in r[1].split(":")] for r in rows])
+    t_rtk = hms @ [3600.0, 60.0, 1.0]
+    quality = np.array([float(r[5]) for r in rows])
+    vn, ve = (np.array([float(r[k]) for r in rows]) for k in (15, 16))
+    ok = (quality == 1) & (np.hypot(vn, ve) > 3.0)
+    return t_imu, np.radians(imu[:, 5]), t_rtk[ok], np.arctan2(vn, ve)[ok], np.hypot(vn, ve)[ok]
+
+
+def test_the_real_imu_runs_late_and_a_shift_of_its_stamps_moves_the_estimate_by_as_much(adis_drive):
+    """Measured: +57 +- 8 ms over 19 turns. The turns disagree (4-21 ms in the first two minutes, 64-98
+    ms after five): the IMU clock may drift within the linear mapping of its time tag, or the RTK course,
+    the antenna's, carries ``l_x / V`` from a lever arm the recording does not give. Regressed on
+    ``1 / V`` the turns give 0.135 s, about the lag the recording's notes give ('about 0.125 s')."""
+    t_imu, rate, t_ref, course, speed = adis_drive
+    est = estimate_can_time_offset(t_imu, rate, t_ref, course)
+    assert est.significant() and est.turn_offset_s.size >= 15
+    assert est.offset_s == pytest.approx(0.057, abs=0.01)
+    for shift in (-0.05, 0.04):
+        moved = estimate_can_time_offset(t_imu + shift, rate, t_ref, course)
+        assert moved.offset_s == pytest.approx(est.offset_s + shift, abs=0.004)
+    V = np.interp(est.turn_t_s, t_ref, speed)
+    A = np.stack([np.ones_like(V), 1.0 / V], axis=1) / est.turn_sigma_s[:, None]
+    lag, _ = np.linalg.lstsq(A, est.turn_offset_s / est.turn_sigma_s, rcond=None)[0]
+    assert lag == pytest.approx(0.125, abs=0.015)
