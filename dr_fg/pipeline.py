@@ -196,6 +196,13 @@ def applied_can_time_offset(timing: CanTimeOffset, config: RunConfig) -> float:
     return timing.offset_s if timing.significant() else 0.0
 
 
+def can_shifted(drive: Drive, offset_s: float) -> Drive:
+    """The drive with ``offset_s`` taken off its CAN stamps (the drive itself where it is 0)."""
+    if offset_s == 0.0:
+        return drive
+    return replace(drive, can=replace(drive.can, t_s=drive.can.t_s - offset_s))
+
+
 def can_timing_metrics(timing: CanTimeOffset, applied_s: float) -> dict:
     """The ``can_timing`` entry of metrics.json (JSON-ready: no NaN or inf)."""
 
@@ -431,9 +438,7 @@ class Pipeline:
         )
         timing = self._timed("can timing", lambda: can_time_offset(drive, gnss, self.config))
         applied = applied_can_time_offset(timing, self.config)
-        if applied != 0.0:
-            can = drive.can
-            drive = replace(drive, can=replace(can, t_s=can.t_s - applied))
+        drive = can_shifted(drive, applied)
         ctx = RunContext(drive, self.config, gnss, self.progress)
         results = {m: self._timed(m, lambda m=m: METHODS[m](ctx)) for m in self.config.methods}
         metrics = self._evaluate(ctx, results)
