@@ -243,11 +243,22 @@ def _print_table(metrics: dict) -> None:
             f"{n}: {100 * v['fraction']:.0f}%" for n, v in per_n.items() if v["epochs"] and int(n) > 0
         )
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
-    notes = (
-        _mounting_notes(metrics.get("diagnostics", {})) + _calibration_notes(metrics) + _timing_notes(metrics)
-    )
-    for line in notes:
+    notes = _mounting_notes(metrics.get("diagnostics", {})) + _calibration_notes(metrics)
+    for line in notes + _timing_notes(metrics) + _gap_notes(metrics):
         console.print(line)
+
+
+def _gap_notes(metrics: dict) -> list[str]:
+    """A line when the CAN log has gaps (the methods interpolate across them)."""
+    gaps = metrics.get("can_gaps")
+    if not gaps or not gaps["count"]:
+        return []
+    return [
+        f"note: can.csv has {gaps['count']} gap(s) longer than {gaps['threshold_s']:.2f} s "
+        f"({gaps['total_s']:.2f} s in all, the longest {gaps['longest_s']:.2f} s from t = "
+        f"{gaps['longest_start_t_s']:.2f}); every method interpolates the wheel speed and yaw rate "
+        "across them"
+    ]
 
 
 def _timing_notes(metrics: dict) -> list[str]:

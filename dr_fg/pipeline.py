@@ -203,6 +203,21 @@ def can_shifted(drive: Drive, offset_s: float) -> Drive:
     return replace(drive, can=replace(drive.can, t_s=drive.can.t_s - offset_s))
 
 
+def can_gap_metrics(drive: Drive) -> dict:
+    """The ``can_gaps`` entry of metrics.json: the CAN log's gaps (:meth:`CanLog.gaps`), across which
+    every method interpolates the wheel speed and yaw rate."""
+    gaps = drive.can.gaps()
+    width = gaps[:, 1] - gaps[:, 0]
+    longest = int(np.argmax(width)) if width.size else None
+    return {
+        "threshold_s": drive.can.gap_threshold_s(),
+        "count": int(width.size),
+        "total_s": float(width.sum()),
+        "longest_s": None if longest is None else float(width[longest]),
+        "longest_start_t_s": None if longest is None else float(gaps[longest, 0]),
+    }
+
+
 def can_timing_metrics(timing: CanTimeOffset, applied_s: float) -> dict:
     """The ``can_timing`` entry of metrics.json (JSON-ready: no NaN or inf)."""
 
@@ -443,6 +458,7 @@ class Pipeline:
         results = {m: self._timed(m, lambda m=m: METHODS[m](ctx)) for m in self.config.methods}
         metrics = self._evaluate(ctx, results)
         metrics["can_timing"] = can_timing_metrics(timing, applied)
+        metrics["can_gaps"] = can_gap_metrics(drive)
         out_dir = make_run_dir(out_root)
         self._write(out_dir, ctx, results, metrics)
         return RunOutput(out_dir, results, metrics, dict(self.timings_s))

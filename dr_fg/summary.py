@@ -12,11 +12,25 @@ def _rate_hz(t_s: np.ndarray) -> float:
     return float(1.0 / np.median(np.diff(t_s))) if t_s.size > 1 else float("nan")
 
 
+def _gaps(gaps: np.ndarray, threshold_s: float, t0: float) -> str:
+    """'none', or how many gaps (K, 2) there are, how long they last and where the longest starts (s
+    from ``t0``)."""
+    if gaps.size == 0:
+        return f"none longer than {threshold_s:.2f} s"
+    width = gaps[:, 1] - gaps[:, 0]
+    k = int(np.argmax(width))
+    return (
+        f"{width.size} longer than {threshold_s:.2f} s, {width.sum():.2f} s in all; the longest "
+        f"{width[k]:.2f} s at {gaps[k, 0] - t0:.1f} s"
+    )
+
+
 def summarize_drive(drive: Drive) -> dict[str, str]:
     """Key figures of a drive as display strings, in a stable order.
 
     Returns duration (s), the rate of every stream (Hz), GPS satellites with Doppler per epoch
-    (min / median / max), camera frames and the reference path length (m, horizontal ENU).
+    (min / median / max), the CAN log's gaps, camera frames and the reference path length (m,
+    horizontal ENU).
     """
     t0 = min(drive.gnss.t_gps_s[0], drive.can.t_s[0])
     t1 = max(drive.gnss.t_gps_s[-1], drive.can.t_s[-1])
@@ -31,6 +45,7 @@ def summarize_drive(drive: Drive) -> dict[str, str]:
         "gps satellites/epoch": f"min {n_sat.min()}, median {np.median(n_sat):g}, max {n_sat.max()}",
         "ephemeris records": f"{eph.n_records} for {np.unique(eph.prn).size} satellites",
         "can samples": f"{drive.can.t_s.size} at {_rate_hz(drive.can.t_s):.2f} Hz",
+        "can gaps": _gaps(drive.can.gaps(), drive.can.gap_threshold_s(), t0),
     }
     if drive.camera is not None:
         cal = drive.camera.calibration

@@ -57,6 +57,7 @@ def test_info_lists_the_streams(tmp_path):
     ref_xy = spec.ref_p_enu_m[:, :2]
     length = np.sum(np.linalg.norm(np.diff(ref_xy, axis=0), axis=1))
     assert info["reference"].endswith(f"path {length:.1f} m")
+    assert info["can gaps"] == "none longer than 0.10 s"
 
 
 @pytest.mark.parametrize(
@@ -272,3 +273,15 @@ def test_the_table_notes_the_can_timing(capsys, timing, expected):
     assert ("note:" in out) is (expected is not None)
     if expected:
         assert expected in out
+
+
+def test_the_table_notes_gaps_in_the_can_log(capsys):
+    gaps = {"threshold_s": 0.1, "count": 2, "total_s": 3.5, "longest_s": 3.01, "longest_start_t_s": 1000.25}
+    _print_table({"drive": {"name": "d"}, "methods": {}, "can_gaps": gaps})
+    out = " ".join(capsys.readouterr().out.split())
+    assert (
+        "note: can.csv has 2 gap(s) longer than 0.10 s (3.50 s in all, the longest 3.01 s from t = 1000.25)"
+        in out
+    )
+    _print_table({"drive": {"name": "d"}, "methods": {}, "can_gaps": {**gaps, "count": 0}})
+    assert "note:" not in capsys.readouterr().out

@@ -189,6 +189,18 @@ class CanLog:
         check_finite("wheel_speed_mps", self.wheel_speed_mps, self.t_s.size, self.source)
         check_finite("yaw_rate_radps", self.yaw_rate_radps, self.t_s.size, self.source)
 
+    def gap_threshold_s(self) -> float:
+        """The spacing above which two consecutive samples leave a gap: 5 median periods, at least
+        0.1 s."""
+        period = float(np.median(np.diff(self.t_s))) if self.t_s.size > 1 else 0.0
+        return max(0.1, 5.0 * period)
+
+    def gaps(self) -> np.ndarray:
+        """(K, 2) start and end times (s) of the gaps between consecutive samples (wider than
+        :meth:`gap_threshold_s`): there the estimators only interpolate the wheel speed and yaw rate."""
+        wide = np.flatnonzero(np.diff(self.t_s) > self.gap_threshold_s())
+        return np.stack([self.t_s[wide], self.t_s[wide + 1]], axis=1)
+
 
 @dataclass(frozen=True)
 class CameraCalibration:
