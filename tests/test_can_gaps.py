@@ -29,9 +29,11 @@ def test_gaps_are_the_spacings_beyond_five_periods_and_at_least_a_tenth_of_a_sec
     assert log(np.arange(0.0, 5.0, 0.01)).gaps().shape == (0, 2)
 
 
-def test_a_run_reports_a_gap_in_a_turn(tmp_path):
-    """The demo course without camera, 3 s of CAN cut out of its first turn: the run counts it (and
-    measured imu+gps-tc 1.175 m per 100 m against 0.071 with the whole log)."""
+def test_a_run_reports_a_gap_in_a_turn_and_the_graph_holds_loosely_across_it(tmp_path):
+    """The demo course without camera, 3 s of CAN cut out of its first turn: the run counts it.
+    Measured: imu+gps-tc 1.175 m per 100 m (0.071 with the whole log); joint-novo 0.598 (0.042), and
+    5.976 when its motion factors held the interpolated integrals as tightly as real ones and its
+    Doppler factors took the interpolated wheel speed."""
     from dr_fg.io import load_drive
     from dr_fg.pipeline import Pipeline, RunConfig
     from dr_fg.sim import simulate
@@ -43,7 +45,56 @@ def test_a_run_reports_a_gap_in_a_turn(tmp_path):
     kept = [line for line in lines[1:] if not 33.0 <= float(line.split(",")[0]) - t0 < 36.0]
     (path / "can.csv").write_text("\n".join([lines[0], *kept]) + "\n")
     assert summarize_drive(load_drive(path))["can gaps"].startswith("1 longer than 0.10 s, 3.01 s in all")
-    metrics = Pipeline(path, RunConfig.build(methods=("imu+gps-tc",))).run(tmp_path / "out").metrics
+    metrics = (
+        Pipeline(path, RunConfig.build(methods=("imu+gps-tc", "joint-novo"))).run(tmp_path / "out").metrics
+    )
+    assert metrics["methods"]["joint-novo"]["error_per_100m_m"] < 1.0
+    assert metrics["diagnostics"]["joint-novo"]["n_epochs_in_can_gaps"] == 60  # 3 s at 20 Hz
     gaps = metrics["can_gaps"]
     assert gaps["count"] == 1 and gaps["longest_s"] == pytest.approx(3.012, abs=1e-3)
     assert gaps["longest_start_t_s"] == pytest.approx(t0 + 32.988, abs=1e-3)
+
+
+def test_the_graph_knows_how_much_of_each_interval_lies_in_a_gap():
+    """CanIntegrals against a direct sum over the gaps; inside a gap only interpolation is left."""
+    from types import SimpleNamespace
+
+    from dr_fg.graph.inputs import CanIntegrals
+
+    ct = np.r_[np.arange(0.0, 3.0, 0.01), np.arange(4.5, 6.0, 0.01), np.arange(6.4, 9.0, 0.01)]
+    inputs = SimpleNamespace(
+        can_t_s=ct, wheel_speed_mps=np.full(ct.size, 5.0), yaw_rate_radps=np.zeros(ct.size)
+    )
+    t = np.array([0.5, 3.5, 5.0, 6.2, 8.0])
+    can = CanIntegrals.at(inputs, t)
+    g = [(ct[ct < 3.0][-1], 4.5), (ct[ct < 6.0][-1], 6.4)]
+    direct = [sum(min(max(x - a, 0.0), b - a) for a, b in g) for x in t]
+    assert can.unobserved_s == pytest.approx(direct, abs=1e-12)
+    assert can.in_gap.tolist() == [False, True, False, True, False]
+
+
+def test_motion_factors_over_a_gap_are_loose_and_never_a_standstill():
+    import math
+
+    import gtsam
+
+    from dr_fg.graph.builder import FactorBuilder
+    from dr_fg.graph.config import JointConfig
+
+    cfg = JointConfig()
+    mc = cfg.motion
+    b = FactorBuilder(None, None, cfg)
+    seen = b.motion(0, 1, 0, 0.05, 0.3, 0.3, 0.01)
+    blind = b.motion(0, 1, 0, 0.05, 0.3, 0.3, 0.01, unobserved_s=0.05)
+    turn = mc.gap_yaw_rate_sigma_radps * 0.05
+    yaw0, yaw1 = seen[1].noiseModel().sigmas()[0], blind[1].noiseModel().sigmas()[0]
+    assert yaw1 == pytest.approx(math.hypot(yaw0, turn), rel=1e-12)
+    fwd0, lat0, _ = seen[2].noiseModel().sigmas()
+    fwd1, lat1, _ = blind[2].noiseModel().sigmas()
+    assert fwd1 == pytest.approx(math.hypot(fwd0, mc.gap_speed_sigma_mps * 0.05), rel=1e-12)
+    assert lat1 == pytest.approx(math.hypot(lat0, 0.5 * turn * 0.3), rel=1e-12)
+    # the interpolated wheel speed of a gap between two stops says nothing about a standstill
+    assert isinstance(b.motion(0, 1, 0, 0.05, 0.0, 0.0, 0.0)[2], gtsam.BetweenFactorPose3)
+    assert not isinstance(
+        b.motion(0, 1, 0, 0.05, 0.0, 0.0, 0.0, unobserved_s=0.05)[2], gtsam.BetweenFactorPose3
+    )

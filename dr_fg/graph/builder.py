@@ -158,10 +158,20 @@ class FactorBuilder:
     # ----------------------------------------------------------------- motion
 
     def motion(
-        self, i: int, j: int, m: int, dt_s: float, distance_m: float, travel_m: float, dpsi_rad: float
+        self,
+        i: int,
+        j: int,
+        m: int,
+        dt_s: float,
+        distance_m: float,
+        travel_m: float,
+        dpsi_rad: float,
+        unobserved_s: float = 0.0,
     ) -> list:
         """Factors from node i (of segment m) to node j over ``dt_s`` (> 0) with wheel distance
-        ``distance_m`` (signed), unsigned travel ``travel_m`` and gyro yaw change ``dpsi_rad``."""
+        ``distance_m`` (signed), unsigned travel ``travel_m`` and gyro yaw change ``dpsi_rad``, of which
+        ``unobserved_s`` seconds lie in gaps of the CAN log (interpolated, so held loosely, never as a
+        standstill)."""
         mc = self.config.motion
         xi, di = node_keys(i)
         xj, dj = node_keys(j)
@@ -169,14 +179,20 @@ class FactorBuilder:
         diag = gtsam.noiseModel.Diagonal.Sigmas
         root = math.sqrt(dt_s)
         forward = mc.wheel_forward_sigma_m + mc.wheel_forward_ratio * abs(distance_m)
-        wheel_noise = diag(np.array([forward, mc.wheel_lateral_sigma_m, mc.wheel_vertical_sigma_m]))
+        lateral = mc.wheel_lateral_sigma_m
         yaw = math.hypot(mc.gyro_yaw_sigma_floor_rad, mc.gyro_yaw_sigma_rad_per_sqrt_s * root)
+        if unobserved_s > 0.0:
+            turn = mc.gap_yaw_rate_sigma_radps * unobserved_s
+            yaw = math.hypot(yaw, turn)
+            forward = math.hypot(forward, mc.gap_speed_sigma_mps * unobserved_s)
+            lateral = math.hypot(lateral, 0.5 * turn * abs(distance_m))
+        wheel_noise = diag(np.array([forward, lateral, mc.wheel_vertical_sigma_m]))
         rp = mc.roll_pitch_sigma_rad_per_sqrt_s * root
         clock_noise = gtsam.noiseModel.Isotropic.Sigma(1, mc.drift_noise_mps_per_sqrt_s * root)
         clock = factors.clock_drift_factor(di, dj, am, dt_s, clock_noise)
         gyro_noise = diag(np.array([yaw, rp, rp]))
         gyro = factors.gyro_propagation_factor(xi, xj, bm, dpsi_rad, dt_s, gyro_noise, scale_i=gm)
-        if mc.standstill and travel_m <= 0.0:
+        if mc.standstill and travel_m <= 0.0 and unobserved_s == 0.0:
             # The car cannot turn without rolling: the pose holds, so the gyro factor measures the bias.
             return [clock, gyro, gtsam.BetweenFactorPose3(xi, xj, self._identity, self._standstill)]
         return [clock, gyro, chord_wheel_factor(xi, xj, sm, distance_m, dpsi_rad, wheel_noise)]

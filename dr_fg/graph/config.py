@@ -76,6 +76,16 @@ class MotionConfig(_Frozen):
         description="Where the wheels stand still between two nodes, the pose is held between them (instead "
         "of the wheel factor), so the gyro factor measures the gyro's own bias.",
     )
+    gap_yaw_rate_sigma_radps: float = Field(
+        0.3,
+        gt=0.0,
+        description="Over a gap in the CAN log the wheel and gyro factors only interpolate; their yaw "
+        "change gets this much sigma per second of gap (a car's turn rate), rad/s, and the lateral "
+        "displacement half of it times the distance.",
+    )
+    gap_speed_sigma_mps: float = Field(
+        1.0, gt=0.0, description="... and the wheel distance this much per second of gap, m/s."
+    )
     standstill_rotation_sigma_rad: float = Field(2e-4, gt=0.0, description="Standstill attitude change.")
     standstill_translation_sigma_m: float = Field(1e-3, gt=0.0, description="Standstill position change.")
     segment_s: float = Field(

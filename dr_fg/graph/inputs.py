@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dr_fg.errors import DataError
-from dr_fg.io.containers import Drive
+from dr_fg.io.containers import Drive, gaps
 from dr_fg.products import GnssProducts
 from dr_fg.staged.dead_reckoning import gyro_heading_at
 from dr_fg.vo.pipeline import FrameSource, wheel_distance_at
@@ -65,6 +65,9 @@ class CanIntegrals:
     travel_m : unsigned wheel distance, m (zero growth = the wheels stand still).
     yaw_rad : integrated measured yaw rate, rad (bias not removed).
     wheel_speed_mps, yaw_rate_radps : the CAN speed and rate at the query times (linear interpolation).
+    unobserved_s : time spent in the CAN log's gaps (:func:`dr_fg.io.containers.gaps`) up to each query
+        time, s: over a gap the integrals above only interpolate.
+    in_gap : whether each query time lies strictly inside a gap.
     """
 
     t_s: np.ndarray
@@ -73,6 +76,8 @@ class CanIntegrals:
     yaw_rad: np.ndarray
     wheel_speed_mps: np.ndarray
     yaw_rate_radps: np.ndarray
+    unobserved_s: np.ndarray
+    in_gap: np.ndarray
 
     @classmethod
     def at(cls, inputs: JointInputs, t_s: np.ndarray) -> CanIntegrals:
@@ -82,6 +87,9 @@ class CanIntegrals:
         outside = np.flatnonzero((t < ct[0]) | (t > ct[-1]))
         if outside.size:
             raise DataError("time outside the CAN span", epoch=float(t[outside[0]]))
+        g = gaps(ct)
+        into = np.clip(t[:, None] - g[None, :, 0], 0.0, (g[:, 1] - g[:, 0])[None, :])
+        inside = (t[:, None] > g[None, :, 0]) & (t[:, None] < g[None, :, 1])
         return cls(
             t_s=t,
             distance_m=wheel_distance_at(t, ct, v),
@@ -89,4 +97,6 @@ class CanIntegrals:
             yaw_rad=gyro_heading_at(ct, w, t),
             wheel_speed_mps=np.interp(t, ct, v),
             yaw_rate_radps=np.interp(t, ct, w),
+            unobserved_s=into.sum(axis=1),
+            in_gap=inside.any(axis=1),
         )

@@ -159,7 +159,7 @@ class OnlineSmoother:
         self._new_tags: list = []  # per new factor: None, or a landmark observation's tag
         self._queue: deque[tuple[float, int]] = deque()  # (time, node) not yet recorded, in time order
         self._last: NodeState | None = None
-        self._can_prev = (0.0, 0.0, 0.0)  # CAN integrals at the newest node
+        self._can_prev = (0.0, 0.0, 0.0, 0.0)  # CAN integrals (and gap time) at the newest node
         self._segment_start = 0.0  # time of the newest segment's first node, s
         self._t0 = 0.0
         self._hold_until_s = 0.0  # states before this stay until it (the heading initialisation window)
@@ -233,7 +233,7 @@ class OnlineSmoother:
 
         filtered_t, filtered_R, filtered_p, update_s = [], [], [], []
         pending_tracks = None  # keyframe tracks waiting for their paired epoch's node
-        n_no_sats = 0
+        n_no_sats = n_in_gap = 0
         calibration = None if cam is None else cam.calibration
         ahead = TracksAhead(calibration, self.frontend_config, t_f, cam, frames, cfg.frontend_queue)
         with ahead:
@@ -256,16 +256,19 @@ class OnlineSmoother:
                 # the antenna's turn about the body origin needs the true rate: the raw one's bias
                 # (0.6 deg/s) times a lever arm 1.3 m ahead is 1.4 cm/s sideways, 0.1 deg of heading
                 est = self._last
-                rec = self.builder.doppler(
-                    k,
-                    self.nodes.segment[k],
-                    int(epochs[e]),
-                    float(can_e.wheel_speed_mps[e]),
-                    (1.0 + est.gyro_scale) * float(can_e.yaw_rate_radps[e]) - est.bias_radps,
-                )
-                if rec is None:
-                    n_no_sats += 1
+                rec = None
+                if can_e.in_gap[e]:  # the factor's wheel speed would be interpolated across the gap
+                    n_in_gap += 1
                 else:
+                    rec = self.builder.doppler(
+                        k,
+                        self.nodes.segment[k],
+                        int(epochs[e]),
+                        float(can_e.wheel_speed_mps[e]),
+                        (1.0 + est.gyro_scale) * float(can_e.yaw_rate_radps[e]) - est.bias_radps,
+                    )
+                    n_no_sats += rec is None
+                if rec is not None:
                     self._add(rec.factor)
                     self.doppler.append(rec)
                 if pending_tracks is not None:
@@ -286,6 +289,7 @@ class OnlineSmoother:
             "n_epochs": int(t_e_all.size),
             "n_epochs_outside_can": int(t_e_all.size - epochs.size),
             "n_epochs_without_satellites": n_no_sats,
+            "n_epochs_in_can_gaps": n_in_gap,
             "n_doppler_measurements": int(sum(r.columns.size for r in self.doppler)),
             "n_doppler_excluded": self.rows.n_excluded,
             "n_nodes": len(self.nodes.t_s),
@@ -380,17 +384,17 @@ class OnlineSmoother:
         k = len(self.nodes.t_s)
         m = int((t_s - self._t0) // self.config.motion.segment_s)
         new_segment = k == 0 or m != self.nodes.segment[-1]
-        can_now = (can.distance_m[i], can.travel_m[i], can.yaw_rad[i])
+        can_now = (can.distance_m[i], can.travel_m[i], can.yaw_rad[i], can.unobserved_s[i])
         if k == 0:
             state = first
             for f in self.builder.priors(k, m, state):
                 self._add(f)
         else:
-            (d0, s0, y0), (d1, s1, y1) = self._can_prev, can_now
+            (d0, s0, y0, u0), (d1, s1, y1, u1) = self._can_prev, can_now
             dt = t_s - self.nodes.t_s[-1]
             state = self._last.predict(dt, d1 - d0, y1 - y0)
             m_prev = self.nodes.segment[-1]
-            for f in self.builder.motion(k - 1, k, m_prev, dt, d1 - d0, s1 - s0, y1 - y0):
+            for f in self.builder.motion(k - 1, k, m_prev, dt, d1 - d0, s1 - s0, y1 - y0, u1 - u0):
                 self._add(f)
             if new_segment:
                 for f in self.builder.segment_walk(m_prev, m, t_s - self._segment_start):

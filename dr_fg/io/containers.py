@@ -190,16 +190,26 @@ class CanLog:
         check_finite("yaw_rate_radps", self.yaw_rate_radps, self.t_s.size, self.source)
 
     def gap_threshold_s(self) -> float:
-        """The spacing above which two consecutive samples leave a gap: 5 median periods, at least
-        0.1 s."""
-        period = float(np.median(np.diff(self.t_s))) if self.t_s.size > 1 else 0.0
-        return max(0.1, 5.0 * period)
+        """The spacing above which two consecutive samples leave a gap (:func:`gap_threshold_s`)."""
+        return gap_threshold_s(self.t_s)
 
     def gaps(self) -> np.ndarray:
-        """(K, 2) start and end times (s) of the gaps between consecutive samples (wider than
-        :meth:`gap_threshold_s`): there the estimators only interpolate the wheel speed and yaw rate."""
-        wide = np.flatnonzero(np.diff(self.t_s) > self.gap_threshold_s())
-        return np.stack([self.t_s[wide], self.t_s[wide + 1]], axis=1)
+        """(K, 2) start and end times (s) of the gaps between consecutive samples (:func:`gaps`)."""
+        return gaps(self.t_s)
+
+
+def gap_threshold_s(t_s: np.ndarray) -> float:
+    """The spacing above which two consecutive samples of a stream leave a gap: 5 median periods, at
+    least 0.1 s."""
+    period = float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0
+    return max(0.1, 5.0 * period)
+
+
+def gaps(t_s: np.ndarray) -> np.ndarray:
+    """(K, 2) start and end times (s) of the gaps of a stream sampled at ``t_s`` (wider than
+    :func:`gap_threshold_s`): there its values can only be interpolated."""
+    wide = np.flatnonzero(np.diff(t_s) > gap_threshold_s(t_s))
+    return np.stack([t_s[wide], t_s[wide + 1]], axis=1)
 
 
 @dataclass(frozen=True)
