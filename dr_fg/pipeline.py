@@ -24,7 +24,7 @@ from dr_fg.frames import mounting_change
 from dr_fg.gnss.velocity import DopplerVelocityConfig
 from dr_fg.graph import methods as joint
 from dr_fg.graph.config import JointConfig
-from dr_fg.io.containers import Drive
+from dr_fg.io.containers import Drive, time_in_gaps
 from dr_fg.products import GnssProducts, gnss_products
 from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
@@ -330,6 +330,7 @@ def run_tc_heading(ctx: RunContext) -> TcHeadingResult:
         g.el_rad,
         yaw_rate_radps=np.interp(g.t_gps_s, can.t_s, yaw_rate),
         lever_arm_body_m=ctx.drive.antenna_lever_arm_m,
+        can_gap_s=time_in_gaps(can.gaps(), g.t_gps_s),
         config=ctx.config.tc,
     )
 

@@ -31,7 +31,8 @@ def test_gaps_are_the_spacings_beyond_five_periods_and_at_least_a_tenth_of_a_sec
 
 def test_a_run_reports_a_gap_in_a_turn_and_the_graph_holds_loosely_across_it(tmp_path):
     """The demo course without camera, 3 s of CAN cut out of its first turn: the run counts it.
-    Measured: imu+gps-tc 1.175 m per 100 m (0.071 with the whole log); joint-novo 0.598 (0.042), and
+    Measured: imu+gps-tc 1.152 m per 100 m (0.071 with the whole log, 1.175 before TC windows that
+    span the gap were refused); joint-novo 0.598 (0.042), and
     5.976 when its motion factors held the interpolated integrals as tightly as real ones and its
     Doppler factors took the interpolated wheel speed."""
     from dr_fg.io import load_drive
@@ -50,6 +51,7 @@ def test_a_run_reports_a_gap_in_a_turn_and_the_graph_holds_loosely_across_it(tmp
     )
     assert metrics["methods"]["joint-novo"]["error_per_100m_m"] < 1.0
     assert metrics["diagnostics"]["joint-novo"]["n_epochs_in_can_gaps"] == 60  # 3 s at 20 Hz
+    assert metrics["tc_reasons"]["CAN_GAP"] > 60  # the gap and one TC window after it
     gaps = metrics["can_gaps"]
     assert gaps["count"] == 1 and gaps["longest_s"] == pytest.approx(3.012, abs=1e-3)
     assert gaps["longest_start_t_s"] == pytest.approx(t0 + 32.988, abs=1e-3)

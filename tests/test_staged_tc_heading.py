@@ -292,6 +292,22 @@ def test_an_antenna_ahead_of_the_rear_axle_is_modelled_in_the_turns():
         tc_heading(**g.inputs(g.true_speed_mps, gyro), yaw_rate_radps=rate[:5], lever_arm_body_m=lever)
 
 
+def test_a_window_that_spans_a_gap_of_the_can_log_is_refused():
+    from dr_fg.io.containers import time_in_gaps
+
+    g = simulate_gnss(Truth(), 40.0, seed=2)
+    tau = g.t_gps_s - T0_GPS_S
+    gap = time_in_gaps(np.array([[T0_GPS_S + 20.0, T0_GPS_S + 22.0]]), g.t_gps_s)
+    res = tc_heading(**g.inputs(g.true_speed_mps, np.unwrap(g.true_yaw_rad)), can_gap_s=gap)
+    span = TcHeadingConfig().window_s
+    refused = res.reason == TcReason.CAN_GAP
+    assert refused[(tau > 20.0) & (tau < 22.0 + span - 0.1)].all()
+    assert not refused[(tau <= 20.0) | (tau > 22.0 + span + 0.1)].any()
+    assert res.accepted[tau > 22.0 + span + 0.1].all()  # the reliability history carries on
+    with pytest.raises(DataError, match="can_gap_s has shape"):
+        tc_heading(**g.inputs(g.true_speed_mps, np.unwrap(g.true_yaw_rad)), can_gap_s=gap[:3])
+
+
 def test_weak_signals_and_low_satellites_are_masked():
     g = simulate_gnss(Truth(), 4.0, seed=9)
     cn0 = g.cn0_dbhz.copy()

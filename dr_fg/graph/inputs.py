@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dr_fg.errors import DataError
-from dr_fg.io.containers import Drive, gaps
+from dr_fg.io.containers import Drive, gaps, time_in_gaps
 from dr_fg.products import GnssProducts
 from dr_fg.staged.dead_reckoning import gyro_heading_at
 from dr_fg.vo.pipeline import FrameSource, wheel_distance_at
@@ -88,7 +88,6 @@ class CanIntegrals:
         if outside.size:
             raise DataError("time outside the CAN span", epoch=float(t[outside[0]]))
         g = gaps(ct)
-        into = np.clip(t[:, None] - g[None, :, 0], 0.0, (g[:, 1] - g[:, 0])[None, :])
         inside = (t[:, None] > g[None, :, 0]) & (t[:, None] < g[None, :, 1])
         return cls(
             t_s=t,
@@ -97,6 +96,6 @@ class CanIntegrals:
             yaw_rad=gyro_heading_at(ct, w, t),
             wheel_speed_mps=np.interp(t, ct, v),
             yaw_rate_radps=np.interp(t, ct, w),
-            unobserved_s=into.sum(axis=1),
+            unobserved_s=time_in_gaps(g, t),
             in_gap=inside.any(axis=1),
         )

@@ -212,6 +212,13 @@ def gaps(t_s: np.ndarray) -> np.ndarray:
     return np.stack([t_s[wide], t_s[wide + 1]], axis=1)
 
 
+def time_in_gaps(gap_intervals: np.ndarray, t_s) -> np.ndarray:
+    """Seconds of the (K, 2) gaps that lie before each time ``t_s`` (M,)."""
+    t = np.asarray(t_s, dtype=float)
+    width = gap_intervals[:, 1] - gap_intervals[:, 0]
+    return np.clip(t[:, None] - gap_intervals[None, :, 0], 0.0, width[None, :]).sum(axis=1)
+
+
 @dataclass(frozen=True)
 class CameraCalibration:
     """Pinhole-radtan intrinsics (pixels) and the body-from-camera extrinsic."""

@@ -31,7 +31,8 @@ reflects the geometry rather than the number of epochs:
   When the satellites lie along the street (``theta ~ azimuth``), a scale error and a heading error
   are nearly indistinguishable, and the heading sigma says so.
 
-Tests, in order (each epoch gets the first reason that applies, see :class:`TcReason`):
+Tests, in order (each epoch gets the first reason that applies, see :class:`TcReason`; a window that
+spans a gap of the CAN log is refused first, as ``CAN_GAP``):
 
 1. Gross Doppler errors (a single epoch off by metres per second) are removed per measurement before
    the windows: ``|y - median(y of the satellite over the trailing outlier_window_s)| >
@@ -96,6 +97,7 @@ class TcReason(IntEnum):
     AMBIGUOUS = 6  # another heading explains the window almost as well
     SHORT_HISTORY = 7  # too few or too recent epochs of the last reliability_s passed tests 1-4
     UNRELIABLE = 8  # the heading is off the gyro-propagated headings of the last reliability_s
+    CAN_GAP = 9  # the window spans a gap of the CAN log, where the gyro and wheel speed are interpolated
 
 
 class TcHeadingConfig(StagedConfig):
@@ -221,6 +223,7 @@ def _check_inputs(t: np.ndarray, arrays: dict[str, np.ndarray]) -> None:
         "speed_mps": (E,),
         "gyro_heading_rad": (E,),
         "yaw_rate_radps": (E,),
+        "can_gap_s": (E,),
     }
     for name, shape in want.items():
         if name in arrays and arrays[name].shape != shape:
@@ -320,6 +323,7 @@ def tc_heading(
     *,
     yaw_rate_radps=None,
     lever_arm_body_m=None,
+    can_gap_s=None,
     config: TcHeadingConfig | None = None,
 ) -> TcHeadingResult:
     """Estimate the absolute heading at every GNSS epoch from a window of Doppler measurements.
@@ -341,6 +345,12 @@ def tc_heading(
         antenna's own velocity, which in a turn runs off the body heading when the antenna is not above
         the rear axle (:mod:`dr_fg.antenna`); ``eps`` then scales the antenna's whole speed (its turn
         term ``omega l_x`` is wheel-independent, but ``eps`` is below 1 % and the term below 1 m/s).
+    can_gap_s : (E,) time spent in gaps of the CAN log up to each epoch, s (non-decreasing), or None:
+        a window that spans a gap is refused (``CAN_GAP``): the gyro heading and the speed are only
+        interpolated there. (The reliability test still carries earlier headings across a gap: its
+        median lets the headings after the gap take over once they are most of its history; starting
+        it afresh after the gap delayed the first accepted heading, 3 s cut from the demo course's first
+        turn: 41.2 s -> 44.0 s, imu+gps-tc 1.152 -> 1.978 m per 100 m.)
     config : estimator settings.
 
     Returns
@@ -366,6 +376,8 @@ def tc_heading(
         raise DataError("give both yaw_rate_radps and lever_arm_body_m, or neither")
     if yaw_rate_radps is not None:
         arrays["yaw_rate_radps"] = np.asarray(yaw_rate_radps, dtype=float)
+    if can_gap_s is not None:
+        arrays["can_gap_s"] = np.asarray(can_gap_s, dtype=float)
     _check_inputs(t, arrays)
     E, S = arrays["prr_mps"].shape
     el, cn0, V, Hg = arrays["el_rad"], arrays["cn0_dbhz"], arrays["speed_mps"], arrays["gyro_heading_rad"]
@@ -438,8 +450,11 @@ def tc_heading(
     reason = np.full(E, TcReason.ACCEPTED, dtype=np.int8)
     solved = np.isfinite(out["heading"])
     few = (cnt["n_meas_window"] < cfg.min_measurements) | (cnt["n_sats_window"] < cfg.min_satellites)
+    gap = np.zeros(E) if can_gap_s is None else arrays["can_gap_s"]
+    oldest = np.maximum(np.searchsorted(t, t - span, side="left"), np.arange(E) - (M - 1))
     checks = [
         (~np.isfinite(V) | (V < cfg.min_speed_mps), TcReason.LOW_SPEED),
+        (gap - gap[oldest] > 0.0, TcReason.CAN_GAP),
         (few | ~solved, TcReason.TOO_FEW_MEASUREMENTS),
         (~(out["sigma"] <= np.radians(cfg.max_sigma_deg)), TcReason.ILL_CONDITIONED),
         (~converged, TcReason.NOT_CONVERGED),
@@ -449,10 +464,10 @@ def tc_heading(
     for bad, code in checks:
         reason[(reason == TcReason.ACCEPTED) & bad] = code
     ok = reason == TcReason.ACCEPTED
-    n_passed, oldest, deviation = _reliability(
+    n_passed, back, deviation = _reliability(
         t, out["heading"], H0, ok, cfg.reliability_s, cfg.reliability_gyro_scale_error
     )
-    short = (n_passed < cfg.reliability_min_epochs) | (oldest < cfg.reliability_min_span_s)
+    short = (n_passed < cfg.reliability_min_epochs) | (back < cfg.reliability_min_span_s)
     reason[ok & short] = TcReason.SHORT_HISTORY
     reason[ok & ~short & (deviation > np.radians(cfg.reliability_max_deviation_deg))] = TcReason.UNRELIABLE
     return TcHeadingResult(
