@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from dr_fg import __version__
 from dr_fg.antenna import body_motion
 from dr_fg.can_timing import CanTimeOffset, estimate_can_time_offset
+from dr_fg.can_units import CanUnits, can_unit_ratios, check_can_units
 from dr_fg.errors import ConfigError, DataError, DrFgError
 from dr_fg.evaluate import availability, evaluate_trajectory, reference_trajectory
 from dr_fg.frames import mounting_change
@@ -178,6 +179,30 @@ def accepted_conventional(drive: Drive, gnss: GnssProducts, config: RunConfig, y
     return fixes, quality, speed, valid
 
 
+def _finite(x: float):
+    """JSON-ready: None for NaN or inf."""
+    return float(x) if np.isfinite(x) else None
+
+
+def can_units(drive: Drive, gnss: GnssProducts, config: RunConfig) -> CanUnits:
+    """The CAN log's units and signs against the accepted conventional Doppler fixes
+    (:mod:`dr_fg.can_units`); raises DataError, naming can.csv, for a negated or deg/s yaw rate or a
+    km/h wheel speed."""
+    can = drive.can
+    fixes, _, speed, _ = accepted_conventional(drive, gnss, config, can.yaw_rate_radps)
+    use = fixes.usable()
+    units = can_unit_ratios(
+        can.t_s,
+        can.wheel_speed_mps,
+        can.yaw_rate_radps,
+        fixes.t_s,
+        np.where(use, speed, np.nan),
+        np.where(use, fixes.heading_rad, np.nan),
+    )
+    check_can_units(units, str(can.source) if can.source is not None else "can.csv")
+    return units
+
+
 def can_time_offset(drive: Drive, gnss: GnssProducts, config: RunConfig) -> CanTimeOffset:
     """How late the drive's CAN stamps run, from its yaw rate against the accepted conventional Doppler
     headings in the turns (:func:`dr_fg.can_timing.estimate_can_time_offset`)."""
@@ -221,12 +246,9 @@ def can_gap_metrics(drive: Drive) -> dict:
 def can_timing_metrics(timing: CanTimeOffset, applied_s: float) -> dict:
     """The ``can_timing`` entry of metrics.json (JSON-ready: no NaN or inf)."""
 
-    def finite(x: float):
-        return float(x) if np.isfinite(x) else None
-
     return {
-        "estimated_offset_s": finite(timing.offset_s),
-        "estimated_sigma_s": finite(timing.sigma_s),
+        "estimated_offset_s": _finite(timing.offset_s),
+        "estimated_sigma_s": _finite(timing.sigma_s),
         "significant": timing.significant(),
         "turns": [
             {"t_s": float(t), "offset_s": float(d), "sigma_s": float(s)}
@@ -452,6 +474,7 @@ class Pipeline:
                 drive.gnss, drive.ephemerides, drive.origin, velocity_config=self.config.velocity
             ),
         )
+        units = self._timed("can units", lambda: can_units(drive, gnss, self.config))
         timing = self._timed("can timing", lambda: can_time_offset(drive, gnss, self.config))
         applied = applied_can_time_offset(timing, self.config)
         drive = can_shifted(drive, applied)
@@ -460,6 +483,12 @@ class Pipeline:
         metrics = self._evaluate(ctx, results)
         metrics["can_timing"] = can_timing_metrics(timing, applied)
         metrics["can_gaps"] = can_gap_metrics(drive)
+        metrics["can_units"] = {
+            "yaw_ratio": _finite(units.yaw_ratio),
+            "yaw_pairs": int(units.yaw_ratios.size),
+            "speed_ratio": _finite(units.speed_ratio),
+            "speed_samples": int(units.speed_ratios.size),
+        }
         out_dir = make_run_dir(out_root)
         self._write(out_dir, ctx, results, metrics)
         return RunOutput(out_dir, results, metrics, dict(self.timings_s))
