@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from dr_fg import __version__
-from dr_fg.errors import ConfigError, DrFgError
+from dr_fg.errors import ConfigError, DataError, DrFgError
 
 app = typer.Typer(
     name="dr-fg",
@@ -59,14 +59,52 @@ def info(
     drive: Annotated[Path, typer.Argument(help="Drive folder in the dr-fg/1 format.")],
     verify_images: Annotated[bool, typer.Option(help="Decode every camera image to check it.")] = True,
 ) -> None:
-    """Summarise a drive: duration, stream rates, satellites per epoch, camera frames, path length."""
+    """Summarise a drive: duration, stream rates, satellites per epoch, CAN gaps, camera frames, path
+    length; then the CAN log against the Doppler fixes (units, signs, time offset)."""
     from dr_fg.io import load_drive
+    from dr_fg.pipeline import RunConfig, can_time_offset, can_units
+    from dr_fg.products import gnss_products
     from dr_fg.summary import summarize_drive
 
-    summary = summarize_drive(load_drive(drive, verify_images=verify_images))
+    loaded = load_drive(drive, verify_images=verify_images)
+    summary = summarize_drive(loaded)
     width = max(len(k) for k in summary)
     for key, value in summary.items():
         typer.echo(f"{key:<{width}}  {value}")
+    try:
+        gnss = gnss_products(loaded.gnss, loaded.ephemerides, loaded.origin)
+    except DataError as err:  # no Doppler fixes to judge the CAN log by; the streams are listed above
+        typer.echo(f"{'can vs doppler':<{width}}  not checked: {err}")
+        return
+    config = RunConfig()
+    units = can_units(loaded, gnss, config)  # raises on a wrong sign or unit
+    timing = can_time_offset(loaded, gnss, config)
+    for key, value in (("can vs doppler", _units_text(units)), ("can time offset", _timing_text(timing))):
+        typer.echo(f"{key:<{width}}  {value}")
+
+
+def _units_text(units) -> str:
+    yaw = (
+        f"Doppler heading turns {units.yaw_ratio:.3f} x the yaw rate's over {units.yaw_ratios.size} pairs"
+        if units.yaw_ratios.size
+        else "no turn between fixes"
+    )
+    speed = (
+        f"Doppler speed {units.speed_ratio:.3f} x the wheel's over {units.speed_ratios.size} fixes"
+        if units.speed_ratios.size
+        else "no moving fix"
+    )
+    return f"{yaw}; {speed}"
+
+
+def _timing_text(timing) -> str:
+    if timing.turn_offset_s.size == 0:
+        return "not determined (no turn with enough fixes)"
+    verdict = "significant" if timing.significant() else "not significant"
+    return (
+        f"{1e3 * timing.offset_s:+.0f} +- {1e3 * timing.sigma_s:.0f} ms late "
+        f"({timing.turn_offset_s.size} turns, {verdict})"
+    )
 
 
 @app.command("gnss-velocity")
@@ -354,7 +392,6 @@ def evaluate(
     results: Annotated[list[Path], typer.Argument(help="Results folder(s) or TUM trajectory file(s).")],
 ) -> None:
     """Score TUM trajectories (from dr-fg or any other tool) against a drive's reference."""
-    from dr_fg.errors import DataError
     from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
     from dr_fg.io import load_drive, read_tum
     from dr_fg.trajectory import Trajectory

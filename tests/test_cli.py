@@ -58,6 +58,24 @@ def test_info_lists_the_streams(tmp_path):
     length = np.sum(np.linalg.norm(np.diff(ref_xy, axis=0), axis=1))
     assert info["reference"].endswith(f"path {length:.1f} m")
     assert info["can gaps"] == "none longer than 0.10 s"
+    # no epoch of this drive has four pseudoranges: nothing to judge the CAN log against
+    assert info["can vs doppler"].startswith("not checked: ") and "4 pseudoranges" in info["can vs doppler"]
+
+
+def test_info_stops_on_a_negated_yaw_rate(tmp_path):
+    from dr_fg.sim import simulate
+
+    path = simulate("open-sky", tmp_path / "drive", seed=0, camera=False)
+    res = dr_fg("info", str(path), tmp_path=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "Doppler heading turns 1.0" in res.stdout and "ms late (3 turns, not significant)" in res.stdout
+    lines = (path / "can.csv").read_text().splitlines()
+    flipped = [lines[0]] + [",".join([*r.split(",")[:2], repr(-float(r.split(",")[2]))]) for r in lines[1:]]
+    (path / "can.csv").write_text("\n".join(flipped) + "\n")
+    res = dr_fg("info", str(path), tmp_path=tmp_path)
+    assert res.returncode == 1
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "can.csv: yaw_rate_radps turns the opposite way" in err[0], res.stderr
 
 
 @pytest.mark.parametrize(
