@@ -430,6 +430,7 @@ def _method_imu_gps_tc(ctx: RunContext) -> staged.MethodResult:
         p0_enu_m=ctx.initial_position_enu_m(),
         yaw0_rad=_start_yaw(ctx, rel, tc.fixes()),
         config=ctx.config.correction,
+        restarts_t_s=ctx.drive.can.gaps()[:, 1],
     )
 
 

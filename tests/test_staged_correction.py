@@ -214,3 +214,33 @@ def test_a_gross_heading_is_gated_and_an_outage_drift_is_caught_up_with():
     assert outage.n_fixes_gated == 0
     # the first block after the outage takes the whole drift back (10 deg), then the blocks follow it
     assert np.degrees(outage.offset_rad[15] - outage.offset_rad[4]) == pytest.approx(-10.5, abs=0.6)
+
+
+def test_after_a_restart_the_blocks_take_the_next_offset_and_the_gate_waits_for_it():
+    """A relative trajectory whose heading jumps by 15 deg at 30 s (a CAN gap across which the dead
+    reckoning only interpolated), no heading accepted in 30-36 s. Without the restart the blocks of
+    30-36 s carry the old offset and the gate (10 deg + 0.5 deg/s since the last used block) turns away
+    the first headings after; with it they take the first new block's offset and nothing is gated."""
+    rel = aligned_vo(0.0)
+    step = np.radians(15.0) * (rel.t_s - T0_GPS_S >= 30.0)
+    R = np.einsum("nij,njk->nik", rot_zyx(step, 0.0, 0.0), rel.R_enu_body)
+    steps = np.einsum("nij,nj->ni", rot_zyx(step[1:], 0.0, 0.0), np.diff(rel.p_enu_m, axis=0))
+    jumped = Trajectory(rel.t_s, np.vstack([rel.p_enu_m[:1], rel.p_enu_m[0] + np.cumsum(steps, axis=0)]), R)
+    tau = T_GNSS - T0_GPS_S
+    fixes = true_fixes((tau < 30.0) | (tau >= 36.0))
+    plain = correct_heading(jumped, fixes, config=YAW_ALONE)
+    restarted = correct_heading(jumped, fixes, config=YAW_ALONE, restarts_t_s=[T0_GPS_S + 30.0])
+    assert plain.n_fixes_gated > 0 and restarted.n_fixes_gated == 0
+    assert np.allclose(plain.offset_rad[15:18], plain.offset_rad[14])
+    assert np.all(restarted.offset_rad[15:18] == restarted.offset_rad[18])  # the first new block's
+    assert np.degrees(restarted.offset_rad[18]) == pytest.approx(-15.0, abs=0.2)
+    assert restarted.offset_rad[14] == plain.offset_rad[14]
+    after = restarted.trajectory.t_s - T0_GPS_S >= 30.0
+    for res, worst in ((plain, 14.0), (restarted, 0.2)):
+        err = wrap_angle(res.trajectory.yaw_rad - TRUE.yaw_at(res.trajectory.t_s))[after]
+        assert bool(np.degrees(np.abs(err)).max() > worst) == (res is plain)
+    # a restart with headings right after it changes nothing
+    assert np.allclose(
+        correct_heading(rel, true_fixes(), config=YAW_ALONE, restarts_t_s=[T0_GPS_S + 30.0]).offset_rad,
+        correct_heading(rel, true_fixes(), config=YAW_ALONE).offset_rad,
+    )

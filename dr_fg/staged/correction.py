@@ -15,7 +15,11 @@ of ``window_s`` seconds. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` a
    sigma several times that of the windows around it, and is then likely the one a reflected signal
    biased (on the demo drive at 9 s: 3 deg off with sigma 0.6 deg, beside windows of sigma 0.17 deg).
    A block without a used heading keeps the previous block's ``delta`` (``initial_offset_rad``
-   before the first one). The sign makes the corrected yaw agree with ``phi``.
+   before the first one). The sign makes the corrected yaw agree with ``phi``. After a *restart* (a
+   time from which the relative trajectory's heading no longer follows from before it: the end of a
+   gap in the CAN log, for dead reckoning) the last ``delta`` is not known to hold: the gate is off
+   until the next used heading, and the blocks from the restart up to it take that heading's block
+   ``delta``, as the start takes the first one's.
 2. Attitudes get the yaw added on the left, ``R~_k = Rz(delta_j) R_k`` (pitch and roll unchanged).
 3. Positions are rotated about the anchor: ``x~_k = Rz(delta_j) (x_k - x_a) + x~_a``, i.e. the paper's
    ``x~_t = R~_0 R_0^-1 (x_t - x_0) + x_0`` with ``R~_0 R_0^-1 = Rz(delta_j)`` and the anchor taken
@@ -155,11 +159,12 @@ def block_offsets(
     crab_rad: float = 0.0,
     gate_deg: float | None = None,
     gate_growth_degps: float = 0.0,
+    restarts_t_s=(),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
     """Per-pose block index and per-block (start time, offset, number of headings used), see the module
     text; the relative heading compared with the fixes is the yaw plus ``crab_rad``. With ``gate_deg``,
     a heading whose offset differs from the last block's by more than ``gate_deg + gate_growth_degps *
-    (seconds since that block)`` is not used.
+    (seconds since that block)`` is not used. ``restarts_t_s``: the restarts of the module text, s.
 
     Returns
     -------
@@ -182,9 +187,15 @@ def block_offsets(
     by_block = np.argsort(block_of_fix, kind="stable")
     starts = np.searchsorted(block_of_fix[by_block], np.arange(n_blocks + 1))
     last, t_last = initial_offset_rad, t[0]  # a block without a used heading keeps the last offset
+    restarts = np.sort(np.asarray(restarts_t_s, dtype=float).ravel())
+    restarts = restarts[(restarts > t[0]) & (restarts <= t[-1])]
+    block_of_restart = np.floor((restarts - t[0]) / window_s).astype(int)
+    unknown_from = None  # the first block after a restart that has not had a used heading yet
     for j in range(n_blocks):
+        if np.any(block_of_restart == j):
+            unknown_from = j
         sel = by_block[starts[j] : starts[j + 1]]
-        if gate_deg is not None and sel.size:
+        if gate_deg is not None and sel.size and unknown_from is None:
             gate = np.radians(gate_deg + gate_growth_degps * (block_t0[j] - t_last))
             keep = np.abs(wrap_angle(diff[sel] - last)) <= gate
             n_gated += int(np.count_nonzero(~keep))
@@ -194,6 +205,9 @@ def block_offsets(
             last = float(np.arctan2(np.sum(ws * np.sin(d)), np.sum(ws * np.cos(d))))
             t_last = block_t0[j] + window_s
             n_fixes[j] = sel.size
+            if unknown_from is not None:
+                offset[unknown_from:j] = last
+                unknown_from = None
         offset[j] = last
     return block_of_pose, block_t0, offset, n_fixes, int(use.sum() - inside.sum()), n_gated
 
@@ -204,6 +218,7 @@ def correct_heading(
     *,
     config: CorrectionConfig | None = None,
     initial_offset_rad: float = 0.0,
+    restarts_t_s=(),
 ) -> CorrectionResult:
     """Correct the yaw of a relative trajectory with absolute headings, block by block.
 
@@ -213,6 +228,8 @@ def correct_heading(
     fixes : absolute headings on the trajectory's time base.
     config : block length.
     initial_offset_rad : yaw offset applied until the first block with an accepted heading.
+    restarts_t_s : times (s) after which the trajectory's heading no longer follows from before (module
+        text).
 
     Returns
     -------
@@ -234,6 +251,7 @@ def correct_heading(
         crab,
         cfg.outlier_gate_deg if cfg.gate_outliers else None,
         cfg.outlier_gate_growth_degps,
+        restarts_t_s,
     )
     delta = offset[block_of_pose]
     Rz = rot_zyx(delta, 0.0, 0.0)

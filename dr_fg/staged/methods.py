@@ -117,9 +117,9 @@ def align_start(traj: Trajectory, *, p0_enu_m, yaw0_rad: float) -> Trajectory:
 
 
 def _corrected(
-    name: str, rel: Trajectory, fixes: HeadingFixes, config: CorrectionConfig | None
+    name: str, rel: Trajectory, fixes: HeadingFixes, config: CorrectionConfig | None, restarts_t_s=()
 ) -> MethodResult:
-    res: CorrectionResult = correct_heading(rel, fixes, config=config)
+    res: CorrectionResult = correct_heading(rel, fixes, config=config, restarts_t_s=restarts_t_s)
     return MethodResult(
         name,
         res.trajectory,
@@ -178,10 +178,13 @@ def imu_gps_tc(
     bias_radps=0.0,
     gyro_scale_correction=0.0,
     config: CorrectionConfig | None = None,
+    restarts_t_s=(),
 ) -> MethodResult:
     """``imu+gps-tc``: wheel + gyro dead reckoning (CAN rate, calibrated by ``scale``, ``bias_radps`` and
     ``gyro_scale_correction``, scalars or arrays at ``t_s``, see
-    :func:`~dr_fg.staged.dead_reckoning.dead_reckon`) corrected by the accepted TC headings."""
+    :func:`~dr_fg.staged.dead_reckoning.dead_reckon`) corrected by the accepted TC headings.
+    ``restarts_t_s``: the ends of the CAN log's gaps, across which the dead-reckoned heading is only
+    interpolated (:func:`~dr_fg.staged.correction.correct_heading`)."""
     dr = dead_reckon(
         t_s,
         wheel_speed_mps,
@@ -192,4 +195,4 @@ def imu_gps_tc(
         bias_radps=bias_radps,
         gyro_scale_correction=gyro_scale_correction,
     )
-    return _corrected("imu+gps-tc", dr, tc.fixes(), config)
+    return _corrected("imu+gps-tc", dr, tc.fixes(), config, restarts_t_s)
