@@ -30,6 +30,7 @@ import numpy as np
 
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
+from dr_fg.staged.dead_reckoning import integrate_yaw_rate
 
 _ROBUST_PASSES = 5
 _REFINEMENTS = 6
@@ -61,11 +62,6 @@ class CanTimeOffset:
             and abs(self.offset_s) >= min_offset_s
             and abs(self.offset_s) > n_sigma * self.sigma_s
         )
-
-
-def _integrated(t: np.ndarray, rate: np.ndarray) -> np.ndarray:
-    """Trapezoidal integral of ``rate`` over ``t`` from the first sample."""
-    return np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
 
 
 def _turns(
@@ -146,7 +142,7 @@ def estimate_can_time_offset(
         raise DataError("CAN time offset: the CAN times must increase and match the yaw rate samples")
     if rt.ndim != 1 or ref.shape != rt.shape:
         raise DataError(f"CAN time offset: reference times {rt.shape} and headings {ref.shape} differ")
-    H = _integrated(t, w)
+    H = integrate_yaw_rate(t, w)
     found, n_used, n_rejected, skipped = [], 0, 0, 0
     for start, end in _turns(t, w, turn_rate_radps, merge_gap_s):
         m = (rt >= max(start - pad_s, t[0])) & (rt <= min(end + pad_s, t[-1])) & np.isfinite(ref)

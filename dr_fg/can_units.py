@@ -29,6 +29,7 @@ import numpy as np
 
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
+from dr_fg.staged.dead_reckoning import integrate_yaw_rate
 
 _KMH = 1.0 / 3.6
 _DEG = np.pi / 180.0
@@ -89,7 +90,7 @@ def can_unit_ratios(
     ok &= np.isfinite(heading)
     rt, heading = rt[ok], heading[ok]
     rate = np.asarray(yaw_rate_radps, dtype=float)
-    H = np.interp(rt, t, np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))]))
+    H = np.interp(rt, t, integrate_yaw_rate(t, rate))
     # each reference paired with the one max_pair_s later (or the last before that)
     j = np.searchsorted(rt, rt + max_pair_s, side="right") - 1
     i = np.flatnonzero(j > np.arange(rt.size))

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.integrate import cumulative_trapezoid
 
-from dr_fg.can_timing import _integrated, estimate_can_time_offset
+from dr_fg.can_timing import estimate_can_time_offset
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
 
@@ -34,7 +35,9 @@ def drive(offset_s, seed, *, heading_noise_deg=0.3, turns=True):
     t_ref = T0 + np.arange(1.0, 149.0, 0.1)
     t_ref = t_ref[rng.random(t_ref.size) < 0.4]
     fine = T0 + np.arange(-1.0, 151.0, 0.001)
-    heading = 1.0 + np.interp(t_ref, fine, _integrated(fine, true_rate(fine - T0) if turns else 0 * fine))
+    heading = 1.0 + np.interp(
+        t_ref, fine, cumulative_trapezoid(true_rate(fine - T0) if turns else 0 * fine, fine, initial=0.0)
+    )
     heading = heading + np.radians(heading_noise_deg) * rng.standard_normal(t_ref.size)
     return t_can, measured, t_ref, wrap_angle(heading)
 
@@ -44,7 +47,7 @@ def exact_offset(t_can, rate, t_ref, heading, grid_s):
     shifted by it (no linearisation in the offset): a grid search over whole logs."""
     costs = []
     for d in grid_s:
-        H = np.interp(t_ref, t_can - d, _integrated(t_can, rate))
+        H = np.interp(t_ref, t_can - d, cumulative_trapezoid(rate, t_can, initial=0.0))
         e = np.unwrap(wrap_angle(heading - H))
         cost = 0.0
         for start in (20.0, 55.0, 90.0, 125.0):
