@@ -244,3 +244,32 @@ def test_after_a_restart_the_blocks_take_the_next_offset_and_the_gate_waits_for_
         correct_heading(rel, true_fixes(), config=YAW_ALONE, restarts_t_s=[T0_GPS_S + 30.0]).offset_rad,
         correct_heading(rel, true_fixes(), config=YAW_ALONE).offset_rad,
     )
+
+
+def test_the_step_across_a_gap_is_turned_by_the_mean_of_the_offsets_either_side():
+    """A dead-reckoning-like trajectory with no pose in 30-33 s (a CAN gap): its heading is 15 deg off
+    after the gap and its step across it runs along the mean of the headings at its ends (7.5 deg off).
+    Restarted at the gap's end, the corrected positions after it are the truth's; turning the step by
+    the offset after the gap alone would leave it 7.5 deg off (3.9 m across on its 30 m)."""
+    tr = aligned_vo(0.0)
+    tau = tr.t_s - T0_GPS_S
+    keep = (tau <= 30.0) | (tau >= 33.0)
+    t, p, R = tr.t_s[keep], tr.p_enu_m[keep], tr.R_enu_body[keep]
+    after = t - T0_GPS_S >= 33.0
+    err = np.radians(15.0) * after
+    step_err = np.where(after[1:] & ~after[:-1], 0.5 * np.radians(15.0), err[1:])
+    steps = np.einsum("nij,nj->ni", rot_zyx(step_err, 0.0, 0.0), np.diff(p, axis=0))
+    dr = Trajectory(
+        t,
+        np.vstack([p[:1], p[0] + np.cumsum(steps, axis=0)]),
+        np.einsum("nij,njk->nik", rot_zyx(err, 0.0, 0.0), R),
+    )
+    fix_tau = T_GNSS - T0_GPS_S
+    fixes = true_fixes((fix_tau < 30.0) | (fix_tau >= 36.0))
+    res = correct_heading(dr, fixes, config=YAW_ALONE, restarts_t_s=[t[after][0]])
+    truth = TRUE.interpolate(t)
+    moved = np.linalg.norm(res.trajectory.p_enu_m[after, :2] - truth.p_enu_m[after, :2], axis=1)
+    assert moved.max() < 0.05
+    gap_step = np.diff(res.trajectory.p_enu_m[:, :2], axis=0)[np.flatnonzero(after)[0] - 1]
+    true_step = np.diff(truth.p_enu_m[:, :2], axis=0)[np.flatnonzero(after)[0] - 1]
+    assert np.degrees(abs(wrap_angle(np.arctan2(*gap_step[::-1]) - np.arctan2(*true_step[::-1])))) < 0.1

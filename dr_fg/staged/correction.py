@@ -19,7 +19,9 @@ of ``window_s`` seconds. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` a
    time from which the relative trajectory's heading no longer follows from before it: the end of a
    gap in the CAN log, for dead reckoning) the last ``delta`` is not known to hold: the gate is off
    until the next used heading, and the blocks from the restart up to it take that heading's block
-   ``delta``, as the start takes the first one's.
+   ``delta``, as the start takes the first one's. The step that ends at the restart (across the gap)
+   is turned by the mean of the two ``delta`` either side: a dead reckoning's heading error grows
+   across the gap, and its step there runs along the mean of the headings at its ends.
 2. Attitudes get the yaw added on the left, ``R~_k = Rz(delta_j) R_k`` (pitch and roll unchanged).
 3. Positions are rotated about the anchor: ``x~_k = Rz(delta_j) (x_k - x_a) + x~_a``, i.e. the paper's
    ``x~_t = R~_0 R_0^-1 (x_t - x_0) + x_0`` with ``R~_0 R_0^-1 = Rz(delta_j)`` and the anchor taken
@@ -151,6 +153,12 @@ class CorrectionResult:
     n_fixes_gated: int = 0  # accepted headings outside the outlier gate (unused)
 
 
+def _restarts_inside(t_s: np.ndarray, restarts_t_s) -> np.ndarray:
+    """The restart times (sorted) after the first pose and up to the last, s."""
+    restarts = np.sort(np.asarray(restarts_t_s, dtype=float).ravel())
+    return restarts[(restarts > t_s[0]) & (restarts <= t_s[-1])]
+
+
 def block_offsets(
     traj: Trajectory,
     fixes: HeadingFixes,
@@ -187,8 +195,7 @@ def block_offsets(
     by_block = np.argsort(block_of_fix, kind="stable")
     starts = np.searchsorted(block_of_fix[by_block], np.arange(n_blocks + 1))
     last, t_last = initial_offset_rad, t[0]  # a block without a used heading keeps the last offset
-    restarts = np.sort(np.asarray(restarts_t_s, dtype=float).ravel())
-    restarts = restarts[(restarts > t[0]) & (restarts <= t[-1])]
+    restarts = _restarts_inside(t, restarts_t_s)
     block_of_restart = np.floor((restarts - t[0]) / window_s).astype(int)
     unknown_from = None  # the first block after a restart that has not had a used heading yet
     for j in range(n_blocks):
@@ -255,8 +262,12 @@ def correct_heading(
     )
     delta = offset[block_of_pose]
     Rz = rot_zyx(delta, 0.0, 0.0)
-    # each step x_k - x_{k-1} is rotated by the delta of pose k's block: the anchor chain of the module text
-    steps = np.einsum("nij,nj->ni", Rz[1:], np.diff(traj.p_enu_m, axis=0))
+    # each step x_k - x_{k-1} is rotated by the delta of pose k's block: the anchor chain of the module
+    # text; a step that ends at a restart (it crosses a CAN gap) takes the mean of the deltas either side
+    step_delta = delta[1:].copy()
+    for i in np.searchsorted(traj.t_s, _restarts_inside(traj.t_s, restarts_t_s), side="left"):
+        step_delta[i - 1] = delta[i - 1] + 0.5 * wrap_angle(delta[i] - delta[i - 1])
+    steps = np.einsum("nij,nj->ni", rot_zyx(step_delta, 0.0, 0.0), np.diff(traj.p_enu_m, axis=0))
     p0 = traj.p_enu_m[0]  # the first block turns about the first pose
     p = np.vstack([p0, p0 + np.cumsum(steps, axis=0)])
     R = np.einsum("nij,njk->nik", Rz, traj.R_enu_body)
