@@ -13,7 +13,8 @@ rate and ``phi_j`` the reference (body) headings, a CAN log whose stamps run ``d
 
 (``H(t + delta) ~ H(t) + delta omega(t)``; ``h0`` and ``b``, the gyro bias, are the turn's own, so slow
 errors of either stay out), solved again with ``H`` and ``omega`` taken at ``t + delta`` until the
-step is below 0.1 ms (Gauss-Newton: at 0.1 s the linear model alone is about 5 % short). References
+step is below 0.1 ms (Gauss-Newton: on a noise-free synthetic drive 100 ms late the linear model
+alone gives 99.2 ms). References
 more than ``rejection_sigmas`` robust standard deviations off a turn's fit are left out and counted.
 A turn's estimate counts where it is plausible (within
 ``max_offset_s``, sigma below ``max_turn_sigma_s``). The turns are combined by their weighted mean; its
@@ -132,17 +133,16 @@ def estimate_can_time_offset(
     Raises
     ------
     DataError
-        CAN times not increasing or not matching the yaw rate, or reference arrays of unequal shape.
+        CAN times not increasing, a yaw rate not finite or not matching them, or reference arrays of
+        unequal shape.
     """
     t = np.asarray(can_t_s, dtype=float)
     w = np.asarray(yaw_rate_radps, dtype=float)
     rt = np.asarray(ref_t_s, dtype=float)
     ref = np.asarray(ref_heading_rad, dtype=float)
-    if t.ndim != 1 or w.shape != t.shape or t.size < 2 or np.any(np.diff(t) <= 0):
-        raise DataError("CAN time offset: the CAN times must increase and match the yaw rate samples")
+    H = integrate_yaw_rate(t, w)  # checks the CAN series
     if rt.ndim != 1 or ref.shape != rt.shape:
         raise DataError(f"CAN time offset: reference times {rt.shape} and headings {ref.shape} differ")
-    H = integrate_yaw_rate(t, w)
     found, n_used, n_rejected, skipped = [], 0, 0, 0
     for start, end in _turns(t, w, turn_rate_radps, merge_gap_s):
         m = (rt >= max(start - pad_s, t[0])) & (rt <= min(end + pad_s, t[-1])) & np.isfinite(ref)

@@ -62,7 +62,7 @@ def info(
     """Summarise a drive: duration, stream rates, satellites per epoch, CAN gaps, camera frames, path
     length; then the CAN log against the Doppler fixes (units, signs, time offset)."""
     from dr_fg.io import load_drive
-    from dr_fg.pipeline import RunConfig, can_time_offset, can_units
+    from dr_fg.pipeline import RunConfig, can_checks
     from dr_fg.products import gnss_products
     from dr_fg.summary import summarize_drive
 
@@ -76,9 +76,7 @@ def info(
     except DataError as err:  # no Doppler fixes to judge the CAN log by; the streams are listed above
         typer.echo(f"{'can vs doppler':<{width}}  not checked: {err}")
         return
-    config = RunConfig()
-    units = can_units(loaded, gnss, config)  # raises on a wrong sign or unit
-    timing = can_time_offset(loaded, gnss, config)
+    units, timing = can_checks(loaded, gnss, RunConfig())  # raises on a wrong sign or unit
     for key, value in (("can vs doppler", _units_text(units)), ("can time offset", _timing_text(timing))):
         typer.echo(f"{key:<{width}}  {value}")
 

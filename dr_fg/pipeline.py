@@ -29,7 +29,7 @@ from dr_fg.io.containers import Drive, time_in_gaps
 from dr_fg.products import GnssProducts, gnss_products
 from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
-from dr_fg.staged.correction import CorrectionConfig, removed_crab_rad
+from dr_fg.staged.correction import CorrectionConfig, HeadingFixes, removed_crab_rad
 from dr_fg.staged.dead_reckoning import calibrated_yaw_rate, dead_reckon, gyro_heading_at
 from dr_fg.staged.tc_heading import TcHeadingConfig, TcHeadingResult, tc_heading
 from dr_fg.trajectory import Trajectory
@@ -184,33 +184,23 @@ def _finite(x: float):
     return float(x) if np.isfinite(x) else None
 
 
-def can_units(drive: Drive, gnss: GnssProducts, config: RunConfig) -> CanUnits:
-    """The CAN log's units and signs against the accepted conventional Doppler fixes
-    (:mod:`dr_fg.can_units`); raises DataError, naming can.csv, for a negated or deg/s yaw rate or a
-    km/h wheel speed."""
+def reference_series(fixes: HeadingFixes, body_speed_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body speed (m/s) and heading (rad) of the usable conventional fixes at every epoch, NaN elsewhere:
+    the references of the calibration and of the CAN checks."""
+    use = fixes.usable()
+    return np.where(use, body_speed_mps, np.nan), np.where(use, fixes.heading_rad, np.nan)
+
+
+def can_checks(drive: Drive, gnss: GnssProducts, config: RunConfig) -> tuple[CanUnits, CanTimeOffset]:
+    """The CAN log as written against the accepted conventional Doppler fixes: its units and signs
+    (:mod:`dr_fg.can_units`; raises DataError, naming can.csv, for a negated or deg/s yaw rate or a km/h
+    wheel speed) and how late its stamps run (:func:`dr_fg.can_timing.estimate_can_time_offset`)."""
     can = drive.can
-    fixes, _, speed, _ = accepted_conventional(drive, gnss, config, can.yaw_rate_radps)
-    use = fixes.usable()
-    units = can_unit_ratios(
-        can.t_s,
-        can.wheel_speed_mps,
-        can.yaw_rate_radps,
-        fixes.t_s,
-        np.where(use, speed, np.nan),
-        np.where(use, fixes.heading_rad, np.nan),
-    )
+    fixes, _, body_speed, _ = accepted_conventional(drive, gnss, config, can.yaw_rate_radps)
+    speed, heading = reference_series(fixes, body_speed)
+    units = can_unit_ratios(can.t_s, can.wheel_speed_mps, can.yaw_rate_radps, fixes.t_s, speed, heading)
     check_can_units(units, str(can.source) if can.source is not None else "can.csv")
-    return units
-
-
-def can_time_offset(drive: Drive, gnss: GnssProducts, config: RunConfig) -> CanTimeOffset:
-    """How late the drive's CAN stamps run, from its yaw rate against the accepted conventional Doppler
-    headings in the turns (:func:`dr_fg.can_timing.estimate_can_time_offset`)."""
-    fixes = accepted_conventional(drive, gnss, config, drive.can.yaw_rate_radps)[0]
-    use = fixes.usable()
-    return estimate_can_time_offset(
-        drive.can.t_s, drive.can.yaw_rate_radps, fixes.t_s[use], fixes.heading_rad[use]
-    )
+    return units, estimate_can_time_offset(can.t_s, can.yaw_rate_radps, fixes.t_s, heading)
 
 
 def applied_can_time_offset(timing: CanTimeOffset, config: RunConfig) -> float:
@@ -243,9 +233,18 @@ def can_gap_metrics(drive: Drive) -> dict:
     }
 
 
+def can_units_metrics(units: CanUnits) -> dict:
+    """The ``can_units`` entry of metrics.json: the medians of the Doppler-to-CAN ratios and their counts."""
+    return {
+        "yaw_ratio": _finite(units.yaw_ratio),
+        "yaw_pairs": int(units.yaw_ratios.size),
+        "speed_ratio": _finite(units.speed_ratio),
+        "speed_samples": int(units.speed_ratios.size),
+    }
+
+
 def can_timing_metrics(timing: CanTimeOffset, applied_s: float) -> dict:
     """The ``can_timing`` entry of metrics.json (JSON-ready: no NaN or inf)."""
-
     return {
         "estimated_offset_s": _finite(timing.offset_s),
         "estimated_sigma_s": _finite(timing.sigma_s),
@@ -268,11 +267,10 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     (zero wheel speed). Before the first estimate, ``config.calibration_start`` applies. Where the
     references do not suffice, the scale stays 1 and the bias 0, and the diagnostics say so."""
     v, can = gnss.velocity, drive.can
-    # the gyro bias is not known yet; it turns the lever arm's course offset by ~0.1 deg at most
+    # The gyro bias is not known yet, so the lever arm's course offset takes the raw rate: a 0.6 deg/s
+    # bias with the antenna 1.3 m ahead turns the references by 0.16 deg at 5 m/s (0.4 at 2 m/s).
     fixes, quality, body_speed, valid = accepted_conventional(drive, gnss, config, can.yaw_rate_radps)
-    use = fixes.usable()
-    speed = np.where(use, body_speed, np.nan)
-    heading = np.where(use, fixes.heading_rad, np.nan)
+    speed, heading = reference_series(fixes, body_speed)
     diagnostics: dict = {
         "reference_rejected": staged.rejection_counts(
             v.speed_mps, valid, config=config.conventional, quality=quality
@@ -475,8 +473,7 @@ class Pipeline:
                 drive.gnss, drive.ephemerides, drive.origin, velocity_config=self.config.velocity
             ),
         )
-        units = self._timed("can units", lambda: can_units(drive, gnss, self.config))
-        timing = self._timed("can timing", lambda: can_time_offset(drive, gnss, self.config))
+        units, timing = self._timed("can checks", lambda: can_checks(drive, gnss, self.config))
         applied = applied_can_time_offset(timing, self.config)
         drive = can_shifted(drive, applied)
         ctx = RunContext(drive, self.config, gnss, self.progress)
@@ -484,12 +481,7 @@ class Pipeline:
         metrics = self._evaluate(ctx, results)
         metrics["can_timing"] = can_timing_metrics(timing, applied)
         metrics["can_gaps"] = can_gap_metrics(drive)
-        metrics["can_units"] = {
-            "yaw_ratio": _finite(units.yaw_ratio),
-            "yaw_pairs": int(units.yaw_ratios.size),
-            "speed_ratio": _finite(units.speed_ratio),
-            "speed_samples": int(units.speed_ratios.size),
-        }
+        metrics["can_units"] = can_units_metrics(units)
         out_dir = make_run_dir(out_root)
         self._write(out_dir, ctx, results, metrics)
         return RunOutput(out_dir, results, metrics, dict(self.timings_s))

@@ -127,7 +127,7 @@ def test_bad_input_raises():
     t_can, rate, t_ref, heading = drive(0.0, seed=1)
     with pytest.raises(DataError, match="CAN times"):
         estimate_can_time_offset(t_can[::-1], rate, t_ref, heading)
-    with pytest.raises(DataError, match="CAN times"):
+    with pytest.raises(DataError, match="yaw_rate_radps has shape"):
         estimate_can_time_offset(t_can, rate[:-1], t_ref, heading)
     with pytest.raises(DataError, match="reference times"):
         estimate_can_time_offset(t_can, rate, t_ref, heading[:-1])

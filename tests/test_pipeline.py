@@ -99,7 +99,7 @@ def test_calibration_before_its_first_estimate(open_sky):
     """'first-estimate' holds the first online wheel scale and gyro bias over at least the fit's
     innovation_min_samples references back to the drive's start; 'prior' keeps scale 1 and bias 0 there.
     After the first estimate both agree."""
-    from dr_fg.pipeline import accepted_conventional, calibrate
+    from dr_fg.pipeline import accepted_conventional, calibrate, reference_series
     from dr_fg.products import gnss_products
     from dr_fg.staged.calibration import fit_gyro_bias, fit_wheel_scale
 
@@ -115,8 +115,7 @@ def test_calibration_before_its_first_estimate(open_sky):
     # the value held back is the online estimate at the n-th accepted reference, not at the first
     v = gnss.velocity
     fixes, _, body_speed, _ = accepted_conventional(drive, gnss, config, drive.can.yaw_rate_radps)
-    use = fixes.usable()
-    speed, heading = np.where(use, body_speed, np.nan), np.where(use, fixes.heading_rad, np.nan)
+    speed, heading = reference_series(fixes, body_speed)
     can = drive.can
     scale_fit = fit_wheel_scale(can.t_s, can.wheel_speed_mps, v.t_gps_s, speed, config=config.wheel_scale)
     bias_fit = fit_gyro_bias(
