@@ -3,6 +3,7 @@ LOS epochs, determinism, a real navigation file and a recorded trajectory."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -162,16 +163,25 @@ def test_recorded_trajectory(tmp_path):
     t_file = raw[:, 1] * 604_800.0 + raw[:, 0]
     assert drive.gnss.t_gps_s[0] == pytest.approx(t_file[0], abs=1e-6)
     ref = drive.reference
-    # Truth positions follow the recorded ones (light smoothing only) at the file's own times.
+    # The recorded point sits ahead of the rear axle, where the truth is put (no sideslip there).
+    point = json.loads((path / "truth" / "sensors.json").read_text())["recorded_point"]
+    assert 0.5 < point["lever_x_m"] < 1.5 and abs(point["crab_rad"]) < np.radians(1.0)
+    assert point["residual_rms_mps"] < 0.3 * point["lateral_rms_mps"]
+    # Truth positions follow the recorded ones, moved back along the heading (light smoothing only), at
+    # the file's own times.
     sel = (t_file >= ref.t_s[0]) & (t_file <= ref.t_s[-1])
     p_file = lla_to_enu(raw[sel, 2], raw[sel, 3], raw[sel, 4], drive.origin)
     p_sim = np.column_stack([np.interp(t_file[sel], ref.t_s, ref.p_enu_m[:, k]) for k in range(3)])
-    assert np.max(np.linalg.norm(p_sim - p_file, axis=1)) < 0.3
+    yaw_sim = np.interp(t_file[sel], ref.t_s, np.unwrap(ref.yaw_rad))
+    forward = np.column_stack([np.cos(yaw_sim), np.sin(yaw_sim), np.zeros_like(yaw_sim)])
+    assert np.max(np.linalg.norm(p_sim + point["lever_x_m"] * forward - p_file, axis=1)) < 0.3
     assert ref.path_length_m == pytest.approx(250.0, abs=5.0)
     # Yaw (from east, counter-clockwise) agrees with the velocity direction while moving.
     moving = np.hypot(ref.v_enu_mps[:, 0], ref.v_enu_mps[:, 1]) > 3.0
     course = np.arctan2(ref.v_enu_mps[moving, 1], ref.v_enu_mps[moving, 0])
     assert np.median(np.abs(np.angle(np.exp(1j * (ref.yaw_rad[moving] - course))))) < np.radians(3.0)
+    sideways = -np.sin(ref.yaw_rad) * ref.v_enu_mps[:, 0] + np.cos(ref.yaw_rad) * ref.v_enu_mps[:, 1]
+    assert np.sqrt(np.mean(sideways[moving] ** 2)) < 0.03
 
 
 def test_bad_arguments_raise_clear_errors(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.integrate import cumulative_trapezoid
 
 from dr_fg.errors import ConfigError
 from dr_fg.frames import wrap_angle
@@ -89,7 +90,10 @@ def test_follow_trajectory_of_a_circle():
     t = np.arange(0.0, 30.0, 0.2)
     p = np.column_stack([radius * np.cos(omega * t), radius * np.sin(omega * t), 0.5 * np.sin(0.1 * t)])
     yaw = omega * t + np.pi / 2
-    m = follow_trajectory(t, p, wrap_angle(yaw), np.zeros_like(t), np.zeros_like(t), smoothing_samples=0.0)
+    m, point = follow_trajectory(
+        t, p, wrap_angle(yaw), np.zeros_like(t), np.zeros_like(t), smoothing_samples=0.0
+    )
+    assert abs(point.lever_x_m) < 1e-3 and abs(point.crab_rad) < 1e-5
     tt = m.t_s
     v_true = np.column_stack(
         [-radius * omega * np.sin(omega * tt), radius * omega * np.cos(omega * tt), 0.05 * np.cos(0.1 * tt)]
@@ -98,3 +102,47 @@ def test_follow_trajectory_of_a_circle():
     assert np.max(np.abs(m.v_enu_mps - v_true)[inner]) < 2e-3
     assert np.max(np.abs(m.yaw_rate_radps - omega)[inner]) < 1e-4
     assert np.max(np.abs(m.speed_mps - radius * omega)[inner]) < 2e-3
+
+
+def test_follow_trajectory_moves_a_recorded_point_to_the_rear_axle():
+    # The rear axle weaves at 8 m/s; the recorded point sits 1.2 m ahead of it, and the recorded yaw is
+    # turned 0.5 deg clockwise of the car's (a reference system's mounting).
+    speed, lever, crab = 8.0, 1.2, np.radians(0.5)
+    fine = np.arange(0.0, 30.0 + 1e-9, 1e-3)
+    yaw_fine = 0.4 * np.sin(0.3 * fine) + 0.2 * np.sin(0.11 * fine)
+    axle_fine = cumulative_trapezoid(
+        speed * np.column_stack([np.cos(yaw_fine), np.sin(yaw_fine)]), fine, axis=0, initial=0.0
+    )
+    t, yaw = fine[::200], yaw_fine[::200]
+    axle = np.column_stack([axle_fine[::200], np.zeros_like(t)])
+    recorded = axle + lever * np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(t)])
+    m, point = follow_trajectory(
+        t, recorded, yaw - crab, np.zeros_like(t), np.zeros_like(t), smoothing_samples=0.0
+    )
+    assert point.lever_x_m == pytest.approx(lever, abs=2e-3)
+    assert point.crab_rad == pytest.approx(crab, abs=2e-5)
+    inner = (m.t_s > 1.0) & (m.t_s < m.t_s[-1] - 1.0)
+    truth = np.column_stack([np.interp(m.t_s, fine, axle_fine[:, k]) for k in range(2)])
+    assert np.max(np.linalg.norm(m.p_enu_m[inner, :2] - truth[inner], axis=1)) < 2e-3
+    assert np.max(np.abs(m.yaw_rad - np.interp(m.t_s, fine, yaw_fine))[inner]) < 1e-4
+    sideways = np.einsum("ni,ni->n", m.v_enu_mps, m.R_enu_body[:, :, 1])
+    assert np.max(np.abs(sideways[inner])) < 5e-3
+    assert point.residual_rms_mps < 0.05 * point.lateral_rms_mps
+
+
+def test_follow_trajectory_leaves_a_circle_as_recorded():
+    # On a circle the speed and the yaw rate are constant: a lever arm and a crab angle look alike, so
+    # nothing is moved and the sideways velocity is reported as it was.
+    radius, omega, lever = 40.0, 0.2, 1.2
+    t = np.arange(0.0, 30.0, 0.2)
+    yaw = omega * t + np.pi / 2
+    p = np.column_stack([radius * np.cos(omega * t), radius * np.sin(omega * t), np.zeros_like(t)])
+    p = p + lever * np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(t)])
+    m, point = follow_trajectory(
+        t, p, wrap_angle(yaw), np.zeros_like(t), np.zeros_like(t), smoothing_samples=0.0
+    )
+    assert point.lever_x_m == 0.0 and point.crab_rad == 0.0
+    assert point.lateral_rms_mps == pytest.approx(omega * lever, rel=0.01)
+    assert point.residual_rms_mps == point.lateral_rms_mps
+    inner = (m.t_s > 1.0) & (m.t_s < m.t_s[-1] - 1.0)
+    assert np.max(np.abs(np.linalg.norm(m.p_enu_m[inner, :2], axis=1) - np.hypot(radius, lever))) < 1e-3

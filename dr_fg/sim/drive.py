@@ -22,7 +22,7 @@ from dr_fg.sim.can import CanTruth, simulate_can
 from dr_fg.sim.clock import ClockTruth, simulate_clock
 from dr_fg.sim.constellation import NOMINAL_DAY, RECORD_SPACING_S, day_start_gps_s, nominal_ephemerides
 from dr_fg.sim.gnss import GnssTruth, simulate_gnss
-from dr_fg.sim.motion import TRUTH_PERIOD_S, Motion, drive_route, follow_trajectory
+from dr_fg.sim.motion import TRUTH_PERIOD_S, Motion, RecordedPoint, drive_route, follow_trajectory
 from dr_fg.sim.route import random_route
 from dr_fg.sim.scenarios import Scenario
 from dr_fg.sim.trajectory import read_trajectory
@@ -62,6 +62,7 @@ class SimulatedDrive:
     can: CanLog
     can_truth: CanTruth
     camera: CameraTrack | None
+    recorded_point: RecordedPoint | None
 
 
 def nominal_nav_path() -> Path:
@@ -80,13 +81,16 @@ def _centreline(p_m: np.ndarray) -> np.ndarray:
     return p_m[keep]
 
 
-def _course(sc: Scenario, rngs: dict) -> tuple[Origin, Motion, np.ndarray, np.ndarray, float | None]:
-    """(origin, motion, centreline (M, 2), street width (M,), recorded start GPS time or None)."""
+def _course(
+    sc: Scenario, rngs: dict
+) -> tuple[Origin, Motion, np.ndarray, np.ndarray, float | None, RecordedPoint | None]:
+    """(origin, motion, centreline (M, 2), street width (M,), recorded start GPS time or None, where the
+    recorded poses sat on the car or None)."""
     if sc.trajectory is None:
         route = random_route(sc.route, rngs["route"])
         motion = drive_route(route, sc.speed, rngs["speed"])
         _, line, width = route.centreline(_CENTRELINE_STEP_M)
-        return Origin(*sc.origin), motion, line, width, None
+        return Origin(*sc.origin), motion, line, width, None, None
     traj = read_trajectory(sc.trajectory)
     origin = Origin(float(traj.lat_deg[0]), float(traj.lon_deg[0]), float(traj.height_m[0]))
     p = lla_to_enu(traj.lat_deg, traj.lon_deg, traj.height_m, origin)
@@ -94,14 +98,14 @@ def _course(sc: Scenario, rngs: dict) -> tuple[Origin, Motion, np.ndarray, np.nd
     if sc.trajectory_length_m is not None:
         travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1))])
         n = max(int(np.searchsorted(travelled, sc.trajectory_length_m, side="right")), 4)
-    motion = follow_trajectory(
+    motion, point = follow_trajectory(
         traj.t_gps_s[:n], p[:n], traj.yaw_rad[:n], traj.pitch_rad[:n], traj.roll_rad[:n]
     )
     line = _centreline(motion.p_enu_m[:, :2])
     if line.shape[0] < 2:
         raise DataError("the trajectory does not move (no course to lay buildings along)", traj.source)
     width = np.full(line.shape[0], rngs["route"].uniform(*sc.route.street_width_range_m))
-    return origin, motion, line, width, float(traj.t_gps_s[0])
+    return origin, motion, line, width, float(traj.t_gps_s[0]), point
 
 
 def _ephemerides(sc: Scenario, duration_s: float, recorded_t0: float | None) -> tuple[Ephemerides, float]:
@@ -149,7 +153,7 @@ def generate(sc: Scenario) -> SimulatedDrive:
         name: np.random.default_rng(s)
         for name, s in zip(_STREAMS, np.random.SeedSequence(sc.seed).spawn(len(_STREAMS)), strict=True)
     }
-    origin, motion, line, width, recorded_t0 = _course(sc, rngs)
+    origin, motion, line, width, recorded_t0, recorded_point = _course(sc, rngs)
     if sc.buildings is None:
         buildings = Buildings(np.empty((0, 4, 2)), np.empty(0), np.empty(0, dtype=np.int64))
     else:
@@ -219,4 +223,5 @@ def generate(sc: Scenario) -> SimulatedDrive:
         can=can_log,
         can_truth=can_truth,
         camera=track,
+        recorded_point=recorded_point,
     )

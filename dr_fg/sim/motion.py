@@ -257,6 +257,64 @@ def _smooth(a: np.ndarray, sigma_samples: float) -> np.ndarray:
     return gaussian_filter1d(padded, sigma_samples, axis=0, mode="nearest")[pad : pad + a.shape[0]]
 
 
+_NONHOLONOMIC_FIT_SPEED_MPS = 2.0
+_ALIKE_COSINE = 0.999
+
+
+@dataclass(frozen=True)
+class RecordedPoint:
+    """Where a recorded trajectory's poses sit on the car, as :func:`follow_trajectory` fitted it.
+
+    Attributes
+    ----------
+    lever_x_m : the recorded point's distance ahead of the point that moves without sideslip (the rear
+        axle), along body x, m.
+    crab_rad : how far counter-clockwise of the recorded yaw the car travels while going straight (the
+        heading was turned by it), rad.
+    lateral_rms_mps : RMS of the sideways velocity at the recorded point while moving, m/s.
+    residual_rms_mps : RMS of the sideways velocity left at the rear axle while moving, m/s.
+    """
+
+    lever_x_m: float
+    crab_rad: float
+    lateral_rms_mps: float
+    residual_rms_mps: float
+
+
+def _splined(rel: np.ndarray, p: np.ndarray, angles: np.ndarray, smoothing_samples: float) -> Motion:
+    """Truth motion at :data:`TRUTH_PERIOD_S` through the (lightly smoothed) samples."""
+    pos = CubicSpline(rel, _smooth(p, smoothing_samples), axis=0)
+    ang_spline = CubicSpline(rel, _smooth(angles, smoothing_samples), axis=0)
+    tt = np.arange(int(np.floor(rel[-1] / TRUTH_PERIOD_S)) + 1) * TRUTH_PERIOD_S
+    pp, v = pos(tt), pos(tt, 1)
+    ang, ang_rate = ang_spline(tt), ang_spline(tt, 1)
+    yaw, pitch, roll = ang.T
+    R = rot_zyx(yaw, pitch, roll)
+    return Motion(
+        t_s=tt,
+        p_enu_m=pp,
+        v_enu_mps=v,
+        yaw_rad=yaw,
+        pitch_rad=pitch,
+        roll_rad=roll,
+        speed_mps=np.einsum("ni,ni->n", v, R[:, :, 0]),
+        yaw_rate_radps=ang_rate[:, 0],
+        gyro_z_radps=body_z_rate(ang_rate[:, 0], pitch, roll, ang_rate[:, 1]),
+    )
+
+
+def _alike(a: np.ndarray, b: np.ndarray) -> bool:
+    """True when ``b`` is (nearly) a multiple of ``a``: then their least-squares weights are not told apart
+    (on a circle the speed and the yaw rate are both constant)."""
+    norm = np.linalg.norm(a) * np.linalg.norm(b)
+    return norm == 0.0 or abs(float(a @ b)) / norm > _ALIKE_COSINE
+
+
+def _sideways_mps(m: Motion) -> np.ndarray:
+    """Velocity along body y, m/s."""
+    return np.einsum("ni,ni->n", m.v_enu_mps, m.R_enu_body[:, :, 1])
+
+
 def follow_trajectory(
     t_s: np.ndarray,
     p_enu_m: np.ndarray,
@@ -265,19 +323,29 @@ def follow_trajectory(
     roll_rad: np.ndarray,
     *,
     smoothing_samples: float = 1.0,
-) -> Motion:
-    """Truth motion at :data:`TRUTH_PERIOD_S` through recorded poses.
+) -> tuple[Motion, RecordedPoint]:
+    """Truth motion of the rear axle at :data:`TRUTH_PERIOD_S` through recorded poses.
 
     Each channel is smoothed lightly (Gaussian, ``smoothing_samples`` input samples) and then
     interpolated by a cubic spline; velocity and yaw rate are the spline derivatives, so the truth is
     consistent (velocity = d position / dt, yaw rate = d yaw / dt).
+
+    A reference system records its own point (an INS or antenna, often a metre or more ahead of the rear
+    axle), and its heading may be turned against the car's travel. The data format's body is the rear
+    axle, which moves without sideslip, and the methods rely on that. So the sideways velocity while
+    moving is fitted as ``V crab + omega lever_x`` (least squares over speeds above 2 m/s), the heading is
+    turned by ``crab`` and the positions are moved back by ``lever_x`` along body x before the
+    final spline. What sideways velocity is left (real slip, the reference's noise) stays in the truth.
+    Where the two cannot be told apart (no speed above 2 m/s, or a constant yaw rate over speed as on a
+    circle) the poses are left as recorded, and the :class:`RecordedPoint` says so (zero lever and crab,
+    the residual equal to the sideways velocity).
 
     Parameters
     ----------
     t_s
         (K,) sample times, s, strictly increasing, at least 4 samples.
     p_enu_m
-        (K, 3) body positions, ENU m.
+        (K, 3) recorded positions, ENU m.
     yaw_rad, pitch_rad, roll_rad
         (K,) attitude in this project's convention (yaw from east, counter-clockwise; REP-103 pitch).
     smoothing_samples
@@ -285,30 +353,30 @@ def follow_trajectory(
 
     Returns
     -------
-    Motion
-        Times relative to ``t_s[0]``, up to the last whole period before ``t_s[-1]``.
+    (Motion, RecordedPoint)
+        The rear axle's motion, times relative to ``t_s[0]``, up to the last whole period before
+        ``t_s[-1]``; and where the recorded point was found on the car.
     """
     t = np.asarray(t_s, dtype=float)
     if t.size < 4:
         raise DataError(f"a trajectory needs at least 4 samples, got {t.size}")
     rel = t - t[0]
-    pos = CubicSpline(rel, _smooth(np.asarray(p_enu_m, dtype=float), smoothing_samples), axis=0)
-    angles = CubicSpline(
-        rel, _smooth(np.column_stack([np.unwrap(yaw_rad), pitch_rad, roll_rad]), smoothing_samples), axis=0
-    )
-    tt = np.arange(int(np.floor(rel[-1] / TRUTH_PERIOD_S)) + 1) * TRUTH_PERIOD_S
-    p, v = pos(tt), pos(tt, 1)
-    ang, ang_rate = angles(tt), angles(tt, 1)
-    yaw, pitch, roll = ang.T
-    R = rot_zyx(yaw, pitch, roll)
-    return Motion(
-        t_s=tt,
-        p_enu_m=p,
-        v_enu_mps=v,
-        yaw_rad=yaw,
-        pitch_rad=pitch,
-        roll_rad=roll,
-        speed_mps=np.einsum("ni,ni->n", v, R[:, :, 0]),
-        yaw_rate_radps=ang_rate[:, 0],
-        gyro_z_radps=body_z_rate(ang_rate[:, 0], pitch, roll, ang_rate[:, 1]),
+    p = np.asarray(p_enu_m, dtype=float)
+    angles = np.column_stack([np.unwrap(yaw_rad), pitch_rad, roll_rad])
+    recorded = _splined(rel, p, angles, smoothing_samples)
+    lateral = _sideways_mps(recorded)
+    moving = recorded.speed_mps > _NONHOLONOMIC_FIT_SPEED_MPS
+    lateral_rms = float(np.sqrt(np.mean(lateral[moving] ** 2))) if moving.any() else 0.0
+    A = np.column_stack([recorded.speed_mps[moving], recorded.yaw_rate_radps[moving]])
+    if np.count_nonzero(moving) < 2 or _alike(A[:, 0], A[:, 1]):
+        return recorded, RecordedPoint(0.0, 0.0, lateral_rms, lateral_rms)
+    (crab, lever_x), *_ = np.linalg.lstsq(A, lateral[moving], rcond=None)
+    angles[:, 0] += crab
+    forward = rot_zyx(angles[:, 0], angles[:, 1], angles[:, 2])[:, :, 0]
+    axle = _splined(rel, p - lever_x * forward, angles, smoothing_samples)
+    return axle, RecordedPoint(
+        lever_x_m=float(lever_x),
+        crab_rad=float(crab),
+        lateral_rms_mps=lateral_rms,
+        residual_rms_mps=float(np.sqrt(np.mean(_sideways_mps(axle)[moving] ** 2))),
     )

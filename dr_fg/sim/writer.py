@@ -10,6 +10,7 @@ each frame depends only on its index, so the images do not depend on the number 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import multiprocessing
@@ -215,10 +216,14 @@ def _truth_files(folder: Path, sim: SimulatedDrive) -> None:
             }
         }
     )
+    recorded = (
+        {} if sim.recorded_point is None else {"recorded_point": dataclasses.asdict(sim.recorded_point)}
+    )
     write_json(
         folder / "sensors.json",
         {
             **camera,
+            **recorded,
             "wheel_scale": ct.wheel_scale,
             "gyro_scale_error": sim.scenario.can.gyro_scale_error,
             "can_latency_s": sim.scenario.can.latency_s,
