@@ -31,6 +31,7 @@ from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
 from dr_fg.staged.correction import CorrectionConfig, HeadingFixes, removed_crab_rad
 from dr_fg.staged.dead_reckoning import calibrated_yaw_rate, dead_reckon, gyro_heading_at
+from dr_fg.staged.gyro_bias import standstill_hold
 from dr_fg.staged.tc_heading import TcHeadingConfig, TcHeadingResult, tc_heading
 from dr_fg.trajectory import Trajectory
 from dr_fg.vo.config import VoConfig
@@ -92,11 +93,12 @@ class RunConfig(BaseModel):
 class Calibration:
     """Wheel-scale, gyro-bias and gyro scale-correction series at the CAN times, with where they came
     from: ``true speed = wheel_scale * wheel speed``, ``true rate = (1 + gyro_scale_correction) *
-    (yaw rate - gyro_bias_radps)``."""
+    (yaw rate - gyro_bias_radps)``, held at 0 where ``standstill`` (bool) says the car stands."""
 
     wheel_scale: np.ndarray
     gyro_bias_radps: np.ndarray
     gyro_scale_correction: np.ndarray
+    standstill: np.ndarray
     diagnostics: dict
 
 
@@ -133,7 +135,9 @@ class RunContext:
         cal, can = self.calibration(), self.drive.can
         return (
             can.wheel_speed_mps * cal.wheel_scale,
-            calibrated_yaw_rate(can.yaw_rate_radps, cal.gyro_bias_radps, cal.gyro_scale_correction),
+            calibrated_yaw_rate(
+                can.yaw_rate_radps, cal.gyro_bias_radps, cal.gyro_scale_correction, standstill=cal.standstill
+            ),
         )
 
     def tc(self) -> TcHeadingResult:
@@ -312,7 +316,10 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     except DataError as err:
         bias, gyro_scale = np.zeros_like(can.t_s), np.zeros_like(can.t_s)
         diagnostics["gyro_bias_radps"] = f"not calibrated: {err}"
-    return Calibration(scale, bias, gyro_scale, diagnostics)
+    rate = calibrated_yaw_rate(can.yaw_rate_radps, bias, gyro_scale)
+    still = standstill_hold(can.t_s, can.wheel_speed_mps, rate, config.gyro_bias, can.gaps())
+    diagnostics["standstill_held_s"] = float(np.sum(np.diff(can.t_s)[still[1:] & still[:-1]]))
+    return Calibration(scale, bias, gyro_scale, still, diagnostics)
 
 
 def _start_value(

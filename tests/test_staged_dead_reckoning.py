@@ -11,7 +11,8 @@ from dr_fg.errors import DataError
 from dr_fg.evaluate import evaluate_trajectory
 from dr_fg.frames import wrap_angle
 from dr_fg.staged.calibration import GyroBiasConfig, fit_gyro_bias, fit_wheel_scale
-from dr_fg.staged.dead_reckoning import dead_reckon, gyro_heading_at, integrate_yaw_rate
+from dr_fg.staged.dead_reckoning import calibrated_yaw_rate, dead_reckon, gyro_heading_at, integrate_yaw_rate
+from dr_fg.staged.gyro_bias import standstill_hold, standstill_mask
 from dr_fg.trajectory import Trajectory
 
 
@@ -168,3 +169,25 @@ def test_smartloc_berlin_calibrated_dead_reckoning(smartloc):
     assert both.scale_correction == pytest.approx(-0.0020, abs=5e-4)
     assert both.scale_correction_sigma < 0.001
     assert error_both == pytest.approx(1.72, rel=0.05)
+
+
+def test_smartloc_berlin_heading_held_over_its_stops(smartloc):
+    """The drive stands twice long enough for the standstill test (1 s of zero wheel speed): 5 samples at
+    5 Hz. Two of them, as the car sets off, read -0.60 and -0.50 deg/s: it turns, its wheels below the
+    sensor's threshold, so they are not held. The three held ones change little here (1.556 -> 1.536 m per
+    100 m, measured); holding all five gave 1.36, which a turning start does not justify."""
+    t, speed, rate, ref, yaw0, ref_speed = smartloc
+    scale = fit_wheel_scale(t, speed, ref.t_s, ref_speed).scale
+    fit = fit_gyro_bias(t, rate, ref.t_s, ref.yaw_rad, ref_speed_mps=ref_speed, wheel_speed_mps=speed)
+    cfg = GyroBiasConfig()
+    assert standstill_mask(t, speed, cfg.standstill_min_s).sum() == 5
+    still = standstill_hold(t, speed, calibrated_yaw_rate(rate, fit.bias_radps), cfg)
+    assert still.sum() == 3
+    held_rate = np.degrees(rate[standstill_mask(t, speed, cfg.standstill_min_s) & ~still])
+    np.testing.assert_allclose(held_rate, [-0.603, -0.500], atol=1e-3)
+    pose = dict(p0_enu_m=ref.p_enu_m[0], yaw0_rad=yaw0, scale=scale, bias_radps=fit.bias_radps)
+    held = dead_reckon(t, speed, rate, standstill=still, **pose)
+    yaw = np.arctan2(held.R_enu_body[:, 1, 0], held.R_enu_body[:, 0, 0])
+    pairs = np.flatnonzero(still[1:] & still[:-1])
+    assert pairs.size == 2 and np.all(yaw[pairs + 1] == yaw[pairs])
+    assert evaluate_trajectory(held, ref)["error_per_100m_m"] == pytest.approx(1.536, abs=0.01)

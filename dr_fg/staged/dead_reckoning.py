@@ -49,11 +49,16 @@ def integrate_yaw_rate(t_s, yaw_rate_radps) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
 
 
-def calibrated_yaw_rate(yaw_rate_radps, bias_radps=0.0, gyro_scale_correction=0.0) -> np.ndarray:
+def calibrated_yaw_rate(
+    yaw_rate_radps, bias_radps=0.0, gyro_scale_correction=0.0, *, standstill=None
+) -> np.ndarray:
     """The true yaw rate ``(1 + gyro_scale_correction) * (yaw_rate_radps - bias_radps)``, rad/s (each a
-    scalar or an array of one shape)."""
+    scalar or an array of one shape), and exactly 0 where ``standstill`` (bool, None: nowhere) says the
+    car stands: a standing car does not turn, and what the gyro reads there is its bias less the
+    estimate, which would turn the heading for as long as the car stands."""
     k = np.asarray(gyro_scale_correction, dtype=float)
-    return (1.0 + k) * (np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float))
+    rate = (1.0 + k) * (np.asarray(yaw_rate_radps, dtype=float) - np.asarray(bias_radps, dtype=float))
+    return rate if standstill is None else np.where(standstill, 0.0, rate)
 
 
 def gyro_heading_at(
@@ -82,6 +87,7 @@ def dead_reckon(
     scale=1.0,
     bias_radps=0.0,
     gyro_scale_correction=0.0,
+    standstill=None,
 ) -> Trajectory:
     """Integrate wheel speed and yaw rate from an initial pose at ``t_s[0]``.
 
@@ -95,6 +101,7 @@ def dead_reckon(
     scale : wheel-speed scale, scalar or (N,) at ``t_s``; the true speed is ``scale * wheel_speed_mps``.
     bias_radps, gyro_scale_correction : gyro bias (rad/s) and scale correction, scalars or (N,); the true
         rate is ``(1 + gyro_scale_correction) * (yaw_rate_radps - bias_radps)``.
+    standstill : (N,) bool where the car stands (the heading is held there), or None.
 
     Returns
     -------
@@ -102,7 +109,7 @@ def dead_reckon(
     """
     t = np.asarray(t_s, dtype=float)
     v = np.asarray(wheel_speed_mps, dtype=float) * np.asarray(scale, dtype=float)
-    w = calibrated_yaw_rate(yaw_rate_radps, bias_radps, gyro_scale_correction)
+    w = calibrated_yaw_rate(yaw_rate_radps, bias_radps, gyro_scale_correction, standstill=standstill)
     _check_series(t, {"wheel_speed_mps * scale": v, "calibrated yaw rate": w})
     p0 = np.asarray(p0_enu_m, dtype=float).ravel()
     if p0.size not in (2, 3) or not np.isfinite(p0).all() or not np.isfinite(yaw0_rad):

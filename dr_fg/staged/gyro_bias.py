@@ -16,7 +16,9 @@ Three more sources of information enter the same least squares:
 
 - *standstill*: while the wheel speed has read exactly zero for ``standstill_min_s`` the car does not
   turn, so every yaw-rate sample measures the bias itself (sigma ``gyro_sigma_radps``). Stops at lights
-  give the bias in seconds even in a street canyon, where Doppler headings are rare and far apart;
+  give the bias in seconds even in a street canyon, where Doppler headings are rare and far apart. The
+  calibrated rate is also held at zero there (``hold_at_standstill``, :func:`standstill_hold`), so a
+  stop never turns the dead-reckoned heading by what is left of the bias;
 - a zero-mean prior of sigma ``bias_prior_sigma_radps`` (a MEMS gyro's bias range), which keeps the
   slope sane while the headings span too short a time to fix it;
 - a zero-mean prior of sigma ``scale_prior_sigma`` on ``k`` (when estimated), which holds it near 0
@@ -65,6 +67,13 @@ class GyroBiasConfig(StagedConfig):
     heading_sigma_mps: float = Field(0.1, gt=0.0)
     gyro_sigma_radps: float = Field(float(np.radians(0.1)), gt=0.0)
     standstill_min_s: float = Field(1.0, ge=0.0)
+    # The calibrated rate is held at 0 over the standstill samples. On the simulated 19-minute Nagoya
+    # drive (stops up to 50 s, the bias drifting 0.05 deg/s from its fit) imu+gps-tc 0.495 -> 0.378
+    # m per 100 m, heading RMS 1.02 -> 0.57 deg; the 500 m seeds move by 0.001 at most (README).
+    hold_at_standstill: bool = True
+    # A wheel-speed sensor reads zero below a few tenths of a m/s, so a car that creeps off while
+    # steering turns with its wheels at zero: samples whose calibrated rate is beyond this are not held.
+    hold_max_rate_radps: float = Field(float(np.radians(0.3)), gt=0.0)
     bias_prior_sigma_radps: float = Field(float(np.radians(1.0)), gt=0.0)
     max_sigma_radps: float = Field(float(np.radians(0.02)), gt=0.0)
     # 0: the paper's bias-only fit. With 0.02 on the simulated demo drive with its yaw rate 1 % / 2 %
@@ -123,6 +132,24 @@ def standstill_mask(t_s, wheel_speed_mps, min_s: float) -> np.ndarray:
     run_start[start] = start
     run_start = np.maximum.accumulate(run_start)
     return zero & (run_start >= 0) & (t - t[np.clip(run_start, 0, None)] >= min_s)
+
+
+def standstill_hold(t_s, wheel_speed_mps, rate_radps, config: GyroBiasConfig, gaps_s=None) -> np.ndarray:
+    """(N,) bool: where the calibrated yaw rate is held at zero (``config.hold_at_standstill``).
+
+    The :func:`standstill_mask` samples whose calibrated rate ``rate_radps`` (rad/s) is within
+    ``config.hold_max_rate_radps`` (beyond it the car is turning, the wheels below their sensor's
+    threshold), less the ends of the (K, 2) gaps ``gaps_s`` (s): a stop on both sides of a gap says
+    nothing of the time between, so the step across it still turns.
+    """
+    t = np.asarray(t_s, dtype=float)
+    if not config.hold_at_standstill:
+        return np.zeros(t.size, dtype=bool)
+    still = standstill_mask(t, wheel_speed_mps, config.standstill_min_s)
+    still &= np.abs(np.asarray(rate_radps, dtype=float)) <= config.hold_max_rate_radps
+    if gaps_s is not None:
+        still[np.searchsorted(t, np.asarray(gaps_s, dtype=float).ravel())] = False
+    return still
 
 
 @dataclass(frozen=True)
