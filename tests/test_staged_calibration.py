@@ -18,7 +18,7 @@ from dr_fg.staged.calibration import (
     trailing_median_outliers,
 )
 from dr_fg.staged.dead_reckoning import gyro_heading_at
-from dr_fg.staged.gyro_bias import standstill_mask
+from dr_fg.staged.gyro_bias import fading_cumsum, standstill_mask
 
 
 def synthetic_speed(seed):
@@ -436,3 +436,41 @@ def test_rav4_gyro_bias_agrees_with_the_segment_bias_stream(rav4):
     yaw = np.arctan2(rav4["R_enu_dev"][:, 1, 0], rav4["R_enu_dev"][:, 0, 0])
     by_yaw = fit_gyro_bias(t_imu, -raw[:, 2], rav4["t"], yaw, ref_speed_mps=ref_speed)
     assert by_yaw.bias_radps == pytest.approx(fit.bias_radps, abs=1e-4)
+
+
+def test_fading_cumsum_equals_the_direct_weighted_sums():
+    rng = np.random.default_rng(11)
+    t = np.cumsum(rng.uniform(0.01, 2.0, 400))  # ~400 s, irregular; blocks of 50 memories at 2 s
+    a = rng.normal(size=(t.size, 2, 2))
+    for memory in (2.0, 30.0):
+        direct = np.array(
+            [np.einsum("i,ijk->jk", np.exp(-(t[n] - t[: n + 1]) / memory), a[: n + 1]) for n in range(t.size)]
+        )
+        np.testing.assert_allclose(fading_cumsum(a, t, memory), direct, rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(fading_cumsum(a, t, None), np.cumsum(a, axis=0))
+
+
+def test_a_fading_memory_follows_a_bias_that_drifts():
+    """The bias ramps by 0.05 deg/s from 5 to 15 minutes into a 20-minute drive (a gyro warming up). The
+    growing history lags it, and its innovation gate then turns away most of the later headings (1187
+    rejected when measured); a 120 s memory follows it (33 rejected) to within 0.015 deg/s."""
+    rng = np.random.default_rng(12)
+    t = np.arange(0.0, 1200.0, 0.02)
+    true_rate = 0.1 * np.sin(t / 15.0)
+    bias = np.radians(0.3) + np.radians(0.05) * np.clip((t - 300.0) / 600.0, 0.0, 1.0)
+    rate = true_rate + bias + rng.normal(0.0, np.radians(0.05), t.size)
+    t_ref = np.arange(0.05, 1200.0, 0.5)
+    turned = np.concatenate([[0.0], np.cumsum(0.5 * (true_rate[1:] + true_rate[:-1]) * 0.02)])
+    ref = 0.4 + np.interp(t_ref, t, turned) + rng.normal(0.0, np.radians(0.5), t_ref.size)
+    speed = np.full(t_ref.size, 8.0)
+    grown = fit_gyro_bias(t, rate, t_ref, ref, ref_speed_mps=speed)
+    faded = fit_gyro_bias(t, rate, t_ref, ref, ref_speed_mps=speed, config=GyroBiasConfig(memory_s=120.0))
+    truth = np.interp(t_ref, t, bias)
+    late = t_ref > 960.0
+    assert np.max(np.abs(faded.bias_online[late] - truth[late])) < np.radians(0.015)
+    assert np.max(np.abs(grown.bias_online[late] - truth[late])) > np.radians(0.03)
+    assert faded.n_rejected < 100 < 1000 < grown.n_rejected
+    # before the ramp both have the old bias
+    early = (t_ref > 200.0) & (t_ref < 300.0)
+    for fit in (grown, faded):
+        assert np.max(np.abs(fit.bias_online[early] - truth[early])) < np.radians(0.01)

@@ -25,8 +25,9 @@ Three more sources of information enter the same least squares:
   until the car has turned (on a straight ``H`` barely changes and ``k`` is not observed).
 
 The estimate at a reference time uses the accepted headings up to it and the standstill samples up to
-it (causal). The online bias is reported once its a-priori 1-sigma is at most ``max_sigma_radps``: from
-the bias-only pass until the three-unknown fit reaches that (in a steady turn a bias and a scale error
+it (causal), all alike or, with ``memory_s``, fading with their age (:func:`fading_cumsum`). The
+online bias is reported once its a-priori 1-sigma is at most ``max_sigma_radps``: from the bias-only
+pass until the three-unknown fit reaches that (in a steady turn a bias and a scale error
 look alike). The scale correction is reported once, in addition, its own 1-sigma is at most
 ``max_scale_sigma``. References are screened by :mod:`dr_fg.staged.screening`; ``window_s`` is also
 the largest gap across which ``e`` is unwrapped sample to sample, and after a longer gap the next
@@ -82,6 +83,12 @@ class GyroBiasConfig(StagedConfig):
     # Berlin drive k = -0.2 % and its dead reckoning 1.56 -> 1.72 m per 100 m (README).
     scale_prior_sigma: float = Field(0.0, ge=0.0)
     max_scale_sigma: float = Field(0.003, gt=0.0)
+    # None: the paper's growing history, every reference weighing alike. A memory (s) fades older ones
+    # as exp(-age / memory_s), so a bias drifting over a long drive is followed, where the growing
+    # history lags it and its innovation gate then turns the later headings away. 120 s: the simulated
+    # 19-minute Nagoya drive 0.378 -> 0.360 m per 100 m (bias error RMS 0.030 -> 0.019 deg/s); the ten
+    # 500 m seeds unchanged in the mean; the real smartLoc Berlin drive (283 s) 1.533 -> 1.572 (README).
+    memory_s: float | None = Field(None, gt=0.0)
 
 
 @dataclass(frozen=True)
@@ -169,13 +176,37 @@ class _Information:
         return 3 if self.scale_prior > 0.0 else 2
 
 
-def _normal_sums(x: np.ndarray, e: np.ndarray, weight: np.ndarray, accepted: np.ndarray):
+def fading_cumsum(a: np.ndarray, t_s: np.ndarray, memory_s: float | None) -> np.ndarray:
+    """Inclusive running sums along axis 0 of ``a`` (N, ...) whose terms fade as ``exp(-(t_n - t_i) /
+    memory_s)`` (None, an infinite memory: the plain cumulative sum). Computed in blocks of at most 50
+    memories, each rescaled from its own start, so the weights never overflow."""
+    if memory_s is None:
+        return np.cumsum(a, axis=0)
+    t = np.asarray(t_s, dtype=float)
+    out = np.empty(a.shape, dtype=float)
+    shape = (-1,) + (1,) * (a.ndim - 1)
+    carry, t_carry, lo = np.zeros(a.shape[1:]), t[0], 0
+    while lo < t.size:
+        hi = int(np.searchsorted(t, t[lo] + 50.0 * memory_s, side="right"))
+        rel = (t[lo:hi] - t[lo]) / memory_s
+        inside = np.cumsum(a[lo:hi] * np.exp(rel).reshape(shape), axis=0) * np.exp(-rel).reshape(shape)
+        out[lo:hi] = inside + carry * np.exp(-(t[lo:hi] - t_carry) / memory_s).reshape(shape)
+        carry, t_carry, lo = out[hi - 1], t[hi - 1], hi
+    return out
+
+
+def _normal_sums(x: np.ndarray, e: np.ndarray, weight: np.ndarray, accepted: np.ndarray, t_s, memory_s):
     """Inclusive running sums (w x x^T, w x e, n) of the weighted model ``e = x . (h0, b, k)`` over the
-    accepted samples, and each sample's own share of them."""
+    accepted samples (the first two fading with ``memory_s``, :func:`fading_cumsum`; the count not), and
+    each sample's own share of them."""
     w = np.where(accepted, weight, 0.0)
     xe = np.where(accepted[:, None], x * np.where(accepted, e, 0.0)[:, None], 0.0)
     own = (w[:, None, None] * x[:, :, None] * x[:, None, :], w[:, None] * xe, accepted.astype(float))
-    return tuple(np.cumsum(o, axis=0) for o in own), own
+    return (
+        fading_cumsum(own[0], t_s, memory_s),
+        fading_cumsum(own[1], t_s, memory_s),
+        np.cumsum(own[2]),
+    ), own
 
 
 def _solve(sums, G, GR, info: _Information):
@@ -278,10 +309,13 @@ def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBia
     # standstill sums of the CAN samples up to each reference time
     w_g = 1.0 / cfg.gyro_sigma_radps**2
     upto = np.searchsorted(t, rt, side="right") - 1
-    cum_g, cum_gr = (np.concatenate([[0.0], np.cumsum(np.where(still, x, 0.0))]) for x in (w_g, w_g * rate))
+    m = cfg.memory_s
+    cum_g, cum_gr = (fading_cumsum(np.where(still, x, 0.0), t, m) for x in (np.full(t.size, w_g), w_g * rate))
+    at = np.clip(upto, 0, None)
+    fade = np.where(upto >= 0, 1.0 if m is None else np.exp(-(rt - t[at]) / m), 0.0)
     info = _Information(
-        cum_g[upto + 1],
-        cum_gr[upto + 1],
+        cum_g[at] * fade,
+        cum_gr[at] * fade,
         1.0 / cfg.bias_prior_sigma_radps**2,
         0.0 if turned is None else 1.0 / cfg.scale_prior_sigma**2,
     )
@@ -308,7 +342,7 @@ def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBia
         return e
 
     def innovation(accepted: np.ndarray) -> np.ndarray:
-        sums, own = _normal_sums(x, aligned(accepted), weight, accepted)
+        sums, own = _normal_sums(x, aligned(accepted), weight, accepted, rt, cfg.memory_s)
         before = tuple(s - o for s, o in zip(sums, own, strict=True))
         h0, b, k, sigma, _ = _solve(before, info.G, info.GR, info)
         enough = (before[-1] >= cfg.innovation_min_samples) & (sigma <= cfg.max_sigma_radps)
@@ -317,7 +351,7 @@ def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBia
     scr = gate_innovations(masks, innovation, cfg.max_innovation_rad, cfg.innovation_passes)
     acc = scr.accepted
     e = aligned(acc)
-    sums, _ = _normal_sums(x, e, weight, acc)
+    sums, _ = _normal_sums(x, e, weight, acc, rt, cfg.memory_s)
     h0, b, k, sigma, sigma_k = _solve(sums, info.G, info.GR, info)
     if not sigma[-1] <= cfg.max_sigma_radps:
         raise scr.no_reference(
