@@ -55,6 +55,19 @@ class CanTimeOffset:
     n_rejected: int
     n_turns_skipped: int
 
+    def lever_x_equivalent_m(self, can_t_s, wheel_speed_mps) -> float:
+        """The error of the antenna's lever arm along body x that would turn the turns' Doppler headings
+        as this offset does, m (NaN without a turn): a lever ``l_x`` puts the antenna's course
+        ``omega l_x / V`` ahead of the body heading in a turn, as a CAN log ``l_x / V`` late does. Each
+        turn's offset times the wheel speed (m/s, at the CAN times ``can_t_s``) in its middle, weighted
+        by its sigma so scaled; positive: the antenna sits that much further ahead than the drive says."""
+        if self.turn_t_s.size == 0:
+            return float("nan")
+        t, v = np.asarray(can_t_s, dtype=float), np.asarray(wheel_speed_mps, dtype=float)
+        speed = np.abs(np.interp(self.turn_t_s, t, v))
+        weight = 1.0 / np.maximum(self.turn_sigma_s * speed, 1e-9) ** 2
+        return float(np.sum(weight * self.turn_offset_s * speed) / np.sum(weight))
+
     def significant(self, min_offset_s: float = 0.01, n_sigma: float = 3.0) -> bool:
         """Whether at least two turns tell an offset of ``min_offset_s`` or more, ``n_sigma`` sigmas
         from zero."""

@@ -77,7 +77,10 @@ def info(
         typer.echo(f"{'can vs doppler':<{width}}  not checked: {err}")
         return
     units, timing = can_checks(loaded, gnss, RunConfig())  # raises on a wrong sign or unit
-    for key, value in (("can vs doppler", _units_text(units)), ("can time offset", _timing_text(timing))):
+    for key, value in (
+        ("can vs doppler", _units_text(units)),
+        ("can time offset", _timing_text(timing, loaded.can)),
+    ):
         typer.echo(f"{key:<{width}}  {value}")
 
 
@@ -95,14 +98,18 @@ def _units_text(units) -> str:
     return f"{yaw}; {speed}"
 
 
-def _timing_text(timing) -> str:
+def _timing_text(timing, can) -> str:
     if timing.turn_offset_s.size == 0:
         return "not determined (no turn with enough fixes)"
     verdict = "significant" if timing.significant() else "not significant"
-    return (
+    text = (
         f"{1e3 * timing.offset_s:+.0f} +- {1e3 * timing.sigma_s:.0f} ms late "
         f"({timing.turn_offset_s.size} turns, {verdict})"
     )
+    if timing.significant():
+        lever = timing.lever_x_equivalent_m(can.t_s, can.wheel_speed_mps)
+        text += f"; or the antenna about {lever:+.2f} m further ahead than the lever arm says"
+    return text
 
 
 @app.command("gnss-velocity")
@@ -310,7 +317,8 @@ def _timing_notes(metrics: dict) -> list[str]:
             f"note: the CAN stamps run {1e3 * timing['estimated_offset_s']:+.0f} +- "
             f"{1e3 * timing['estimated_sigma_s']:.0f} ms late against the Doppler headings in "
             f"{len(timing['turns'])} turns; correct can.csv's times, or set can_time_offset = 'estimate' "
-            "(or the offset in s) in a --config file"
+            "(or the offset in s) in a --config file. The same would come from an antenna about "
+            f"{timing['lever_x_equivalent_m']:+.2f} m further ahead than dataset.toml's lever arm says"
         ]
     return []
 

@@ -25,7 +25,7 @@ from dr_fg.frames import mounting_change
 from dr_fg.gnss.velocity import DopplerVelocityConfig
 from dr_fg.graph import methods as joint
 from dr_fg.graph.config import JointConfig
-from dr_fg.io.containers import Drive, time_in_gaps
+from dr_fg.io.containers import CanLog, Drive, time_in_gaps
 from dr_fg.products import GnssProducts, gnss_products
 from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
@@ -247,12 +247,14 @@ def can_units_metrics(units: CanUnits) -> dict:
     }
 
 
-def can_timing_metrics(timing: CanTimeOffset, applied_s: float) -> dict:
-    """The ``can_timing`` entry of metrics.json (JSON-ready: no NaN or inf)."""
+def can_timing_metrics(timing: CanTimeOffset, applied_s: float, can: CanLog) -> dict:
+    """The ``can_timing`` entry of metrics.json (JSON-ready: no NaN or inf), with the lever-arm error
+    that would look the same (:meth:`CanTimeOffset.lever_x_equivalent_m`)."""
     return {
         "estimated_offset_s": _finite(timing.offset_s),
         "estimated_sigma_s": _finite(timing.sigma_s),
         "significant": timing.significant(),
+        "lever_x_equivalent_m": _finite(timing.lever_x_equivalent_m(can.t_s, can.wheel_speed_mps)),
         "turns": [
             {"t_s": float(t), "offset_s": float(d), "sigma_s": float(s)}
             for t, d, s in zip(timing.turn_t_s, timing.turn_offset_s, timing.turn_sigma_s, strict=True)
@@ -482,11 +484,11 @@ class Pipeline:
         )
         units, timing = self._timed("can checks", lambda: can_checks(drive, gnss, self.config))
         applied = applied_can_time_offset(timing, self.config)
-        drive = can_shifted(drive, applied)
+        logged_can, drive = drive.can, can_shifted(drive, applied)
         ctx = RunContext(drive, self.config, gnss, self.progress)
         results = {m: self._timed(m, lambda m=m: METHODS[m](ctx)) for m in self.config.methods}
         metrics = self._evaluate(ctx, results)
-        metrics["can_timing"] = can_timing_metrics(timing, applied)
+        metrics["can_timing"] = can_timing_metrics(timing, applied, logged_can)
         metrics["can_gaps"] = can_gap_metrics(drive)
         metrics["can_units"] = can_units_metrics(units)
         out_dir = make_run_dir(out_root)

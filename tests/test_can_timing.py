@@ -213,3 +213,32 @@ def test_the_real_imu_runs_late_and_a_shift_of_its_stamps_moves_the_estimate_by_
     A = np.stack([np.ones_like(V), 1.0 / V], axis=1) / est.turn_sigma_s[:, None]
     lag, _ = np.linalg.lstsq(A, est.turn_offset_s / est.turn_sigma_s, rcond=None)[0]
     assert lag == pytest.approx(0.125, abs=0.015)
+
+
+def test_an_antenna_lever_arm_written_wrong_looks_like_late_can_and_is_named(tmp_path):
+    """The antenna 1.0 m ahead of the rear axle, dataset.toml saying it is over it: in every turn the
+    Doppler course leads the body heading by omega l_x / V, as a CAN log l_x / V late would. Measured:
+    +206 +- 2 ms over three turns, read as a lever 0.90 m off (the speed in a turn's middle is its
+    lowest, so the reading runs short)."""
+    import re
+
+    from typer.testing import CliRunner
+
+    from dr_fg.cli import app
+    from dr_fg.pipeline import Pipeline, RunConfig
+    from dr_fg.sim import simulate
+
+    path = simulate("open-sky", tmp_path / "drive", seed=0, camera=False, antenna_lever_arm_m=(1.0, 0.0, 1.5))
+    right = Pipeline(path, RunConfig.build(methods=("imu+gps-tc",))).run(tmp_path / "right").metrics
+    assert not right["can_timing"]["significant"]
+    toml = path / "dataset.toml"
+    toml.write_text(
+        re.sub(r"antenna_lever_arm_m = \[\s*1\.0,", "antenna_lever_arm_m = [0.0,", toml.read_text())
+    )
+    wrong = Pipeline(path, RunConfig.build(methods=("imu+gps-tc",))).run(tmp_path / "wrong").metrics
+    timing = wrong["can_timing"]
+    assert timing["significant"] and timing["estimated_offset_s"] > 0.15
+    assert 0.75 < timing["lever_x_equivalent_m"] < 1.1
+    info = CliRunner().invoke(app, ["info", str(path), "--no-verify-images"])
+    assert info.exit_code == 0
+    assert re.search(r"or the antenna about \+0\.\d\d m further ahead than the lever arm says", info.output)
