@@ -167,6 +167,12 @@ def test_recorded_trajectory(tmp_path):
     point = json.loads((path / "truth" / "sensors.json").read_text())["recorded_point"]
     assert 0.5 < point["lever_x_m"] < 1.5 and abs(point["crab_rad"]) < np.radians(1.0)
     assert point["residual_rms_mps"] < 0.3 * point["lateral_rms_mps"]
+    # its pitch is 2.2 deg off the car's climb (the unit's mounting): turned, the car climbs along body x
+    assert np.degrees(abs(point["pitch_offset_rad"])) > 1.0
+    R = rot_zyx(ref.yaw_rad, ref.pitch_rad, ref.roll_rad)
+    up = np.einsum("ni,ni->n", ref.v_enu_mps, R[:, :, 2])
+    fwd = np.einsum("ni,ni->n", ref.v_enu_mps, R[:, :, 0])
+    assert abs(np.sum(up[fwd > 2.0]) / np.sum(fwd[fwd > 2.0])) < np.radians(0.2)
     # Truth positions follow the recorded ones, moved back along the heading (light smoothing only), at
     # the file's own times.
     sel = (t_file >= ref.t_s[0]) & (t_file <= ref.t_s[-1])

@@ -105,8 +105,9 @@ def test_follow_trajectory_of_a_circle():
 
 
 def test_follow_trajectory_moves_a_recorded_point_to_the_rear_axle():
-    # The rear axle weaves at 8 m/s; the recorded point sits 1.2 m ahead of it, and the recorded yaw is
-    # turned 0.5 deg clockwise of the car's (a reference system's mounting).
+    # The rear axle weaves at 8 m/s on the flat; the recorded point sits 1.2 m ahead of it, and the
+    # recorded yaw is turned 0.5 deg clockwise of the car's and its pitch 2 deg nose down (a reference
+    # unit's mounting).
     speed, lever, crab = 8.0, 1.2, np.radians(0.5)
     fine = np.arange(0.0, 30.0 + 1e-9, 1e-3)
     yaw_fine = 0.4 * np.sin(0.3 * fine) + 0.2 * np.sin(0.11 * fine)
@@ -117,8 +118,11 @@ def test_follow_trajectory_moves_a_recorded_point_to_the_rear_axle():
     axle = np.column_stack([axle_fine[::200], np.zeros_like(t)])
     recorded = axle + lever * np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(t)])
     m, point = follow_trajectory(
-        t, recorded, yaw - crab, np.zeros_like(t), np.zeros_like(t), smoothing_samples=0.0
+        t, recorded, yaw - crab, np.full_like(t, np.radians(2.0)), np.zeros_like(t), smoothing_samples=0.0
     )
+    # one linear step: sin(2 deg) for 2 deg, 0.0004 deg short
+    assert point.pitch_offset_rad == pytest.approx(np.radians(-2.0), abs=5e-5)
+    assert np.max(np.abs(m.pitch_rad)) < 5e-5
     assert point.lever_x_m == pytest.approx(lever, abs=2e-3)
     assert point.crab_rad == pytest.approx(crab, abs=2e-5)
     inner = (m.t_s > 1.0) & (m.t_s < m.t_s[-1] - 1.0)

@@ -273,12 +273,15 @@ class RecordedPoint:
         heading was turned by it), rad.
     lateral_rms_mps : RMS of the sideways velocity at the recorded point while moving, m/s.
     residual_rms_mps : RMS of the sideways velocity left at the rear axle while moving, m/s.
+    pitch_offset_rad : what the recorded pitch was turned by so that the car travels along body x in the
+        vertical too (a reference unit mounted pitched against the car), rad.
     """
 
     lever_x_m: float
     crab_rad: float
     lateral_rms_mps: float
     residual_rms_mps: float
+    pitch_offset_rad: float
 
 
 def _splined(rel: np.ndarray, p: np.ndarray, angles: np.ndarray, smoothing_samples: float) -> Motion:
@@ -336,6 +339,9 @@ def follow_trajectory(
     moving is fitted as ``V crab + omega lever_x`` (least squares over speeds above 2 m/s), the heading is
     turned by ``crab`` and the positions are moved back by ``lever_x`` along body x before the
     final spline. What sideways velocity is left (real slip, the reference's noise) stays in the truth.
+    The same holds in the vertical: a reference unit mounted pitched against the car records a pitch
+    off the car's travel, so the pitch is first turned by the constant that takes the mean velocity
+    along body z to zero.
     Where the two cannot be told apart (no speed above 2 m/s, or a constant yaw rate over speed as on a
     circle) the poses are left as recorded, and the :class:`RecordedPoint` says so (zero lever and crab,
     the residual equal to the sideways velocity).
@@ -364,12 +370,20 @@ def follow_trajectory(
     p = np.asarray(p_enu_m, dtype=float)
     angles = np.column_stack([np.unwrap(yaw_rad), pitch_rad, roll_rad])
     recorded = _splined(rel, p, angles, smoothing_samples)
-    lateral = _sideways_mps(recorded)
     moving = recorded.speed_mps > _NONHOLONOMIC_FIT_SPEED_MPS
+    # turning the pitch by d adds d V to the velocity along body z (d z_body / d pitch = x_body)
+    upward = np.einsum("ni,ni->n", recorded.v_enu_mps, recorded.R_enu_body[:, :, 2])
+    pitch_offset = (
+        -float(np.sum(upward[moving]) / np.sum(recorded.speed_mps[moving])) if moving.any() else 0.0
+    )
+    if pitch_offset != 0.0:
+        angles[:, 1] += pitch_offset
+        recorded = _splined(rel, p, angles, smoothing_samples)
+    lateral = _sideways_mps(recorded)
     lateral_rms = float(np.sqrt(np.mean(lateral[moving] ** 2))) if moving.any() else 0.0
     A = np.column_stack([recorded.speed_mps[moving], recorded.yaw_rate_radps[moving]])
     if np.count_nonzero(moving) < 2 or _alike(A[:, 0], A[:, 1]):
-        return recorded, RecordedPoint(0.0, 0.0, lateral_rms, lateral_rms)
+        return recorded, RecordedPoint(0.0, 0.0, lateral_rms, lateral_rms, pitch_offset)
     (crab, lever_x), *_ = np.linalg.lstsq(A, lateral[moving], rcond=None)
     angles[:, 0] += crab
     forward = rot_zyx(angles[:, 0], angles[:, 1], angles[:, 2])[:, :, 0]
@@ -379,4 +393,5 @@ def follow_trajectory(
         crab_rad=float(crab),
         lateral_rms_mps=lateral_rms,
         residual_rms_mps=float(np.sqrt(np.mean(_sideways_mps(axle)[moving] ** 2))),
+        pitch_offset_rad=pitch_offset,
     )
