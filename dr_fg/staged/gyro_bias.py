@@ -69,8 +69,8 @@ class GyroBiasConfig(StagedConfig):
     gyro_sigma_radps: float = Field(float(np.radians(0.1)), gt=0.0)
     standstill_min_s: float = Field(1.0, ge=0.0)
     # The calibrated rate is held at 0 over the standstill samples. On the simulated 19-minute Nagoya
-    # drive (stops up to 50 s, the bias drifting 0.05 deg/s from its fit) imu+gps-tc 0.495 -> 0.378
-    # m per 100 m, heading RMS 1.02 -> 0.57 deg; the 500 m seeds move by 0.001 at most (README).
+    # drive (stops up to 50 s, the bias up to 0.07 deg/s off its fit) imu+gps-tc 0.522 -> 0.416
+    # m per 100 m, heading RMS 1.00 -> 0.58 deg; the 500 m seeds move by 0.001 at most (README).
     hold_at_standstill: bool = True
     # A wheel-speed sensor reads zero below a few tenths of a m/s, so a car that creeps off while
     # steering turns with its wheels at zero: samples whose calibrated rate is beyond this are not held.
@@ -86,7 +86,7 @@ class GyroBiasConfig(StagedConfig):
     # None: the paper's growing history, every reference weighing alike. A memory (s) fades older ones
     # as exp(-age / memory_s), so a bias drifting over a long drive is followed, where the growing
     # history lags it and its innovation gate then turns the later headings away. 120 s: the simulated
-    # 19-minute Nagoya drive 0.378 -> 0.360 m per 100 m (bias error RMS 0.030 -> 0.019 deg/s); the ten
+    # 19-minute Nagoya drive 0.416 -> 0.357 m per 100 m (bias error RMS 0.030 -> 0.018 deg/s); the ten
     # 500 m seeds unchanged in the mean; the real smartLoc Berlin drive (283 s) 1.533 -> 1.572 (README).
     memory_s: float | None = Field(None, gt=0.0)
 
