@@ -107,6 +107,9 @@ def test_statistics_tracks_and_progress(drive, result):
     assert 0.1 < st["reprojection_rms_px"] < 1.0
     assert st["landmarks_per_window"] > 100
     assert abs(st["crab_deg"]) < 0.1  # the camera is mounted as its calibration says
+    # and over the windows
+    assert st["crab_deg_p10"] < st["crab_deg_median"] < st["crab_deg_p90"]
+    assert abs(st["crab_deg_median"]) < 0.1 and st["crab_deg_p90"] - st["crab_deg_p10"] < 0.3
     assert st["ba_ms_per_frame"] > 0 and st["frontend_ms_per_frame"] > 0
     assert len(res.tracks) == len(frames) and res.tracks[0].status == "started"
     assert seen == [(i, len(frames)) for i in range(len(frames))]

@@ -96,6 +96,7 @@ class BundleStatistics:
     n_culled_observations: list[int] = field(default_factory=list)
     reprojection_rms_px: list[float] = field(default_factory=list)
     ba_ms: list[float] = field(default_factory=list)
+    crab_rad: list[float] = field(default_factory=list)
     n_failed_optimisations: int = 0
     n_rejected_pnp: int = 0
     n_rejected_two_view: int = 0
@@ -567,3 +568,4 @@ class SlidingWindowBundle:
         s.n_culled_observations.append(n_culled)
         s.reprojection_rms_px.append(rms)
         s.ba_ms.append(ba_ms)
+        s.crab_rad.append(self._crab_rad)
