@@ -183,8 +183,8 @@ def test_smartloc_berlin_heading_held_over_its_stops(smartloc):
     assert standstill_mask(t, speed, cfg.standstill_min_s).sum() == 5
     still = standstill_hold(t, speed, calibrated_yaw_rate(rate, fit.bias_radps), cfg)
     assert still.sum() == 3
-    held_rate = np.degrees(rate[standstill_mask(t, speed, cfg.standstill_min_s) & ~still])
-    np.testing.assert_allclose(held_rate, [-0.603, -0.500], atol=1e-3)
+    turning = np.degrees(rate[standstill_mask(t, speed, cfg.standstill_min_s) & ~still])
+    np.testing.assert_allclose(turning, [-0.603, -0.500], atol=1e-3)
     pose = dict(p0_enu_m=ref.p_enu_m[0], yaw0_rad=yaw0, scale=scale, bias_radps=fit.bias_radps)
     held = dead_reckon(t, speed, rate, standstill=still, **pose)
     yaw = np.arctan2(held.R_enu_body[:, 1, 0], held.R_enu_body[:, 0, 0])

@@ -36,7 +36,7 @@ def drifting_bias_drive(tmp_path_factory):
     return path
 
 
-def _run(path, out, hold: bool):
+def _run(path, hold: bool):
     from dr_fg.evaluate import reference_trajectory
     from dr_fg.io import load_drive
     from dr_fg.pipeline import METHODS, RunConfig, RunContext
@@ -48,14 +48,14 @@ def _run(path, out, hold: bool):
     return ctx, METHODS["imu+gps-tc"](ctx).trajectory, reference_trajectory(drive.reference)
 
 
-def test_a_stop_never_turns_the_dead_reckoned_heading(drifting_bias_drive, tmp_path):
+def test_a_stop_never_turns_the_dead_reckoned_heading(drifting_bias_drive):
     """Measured: without the hold the 9.5 s stop turned imu+gps-tc by 0.54 deg, and the drive scored
     0.140 m per 100 m (heading RMS 0.54 deg); with it 0.118 (0.40)."""
     from dr_fg.evaluate import evaluate_trajectory
     from dr_fg.staged.gyro_bias import standstill_mask
 
-    ctx, held, ref = _run(drifting_bias_drive, tmp_path, hold=True)
-    _, free, _ = _run(drifting_bias_drive, tmp_path, hold=False)
+    ctx, held, ref = _run(drifting_bias_drive, hold=True)
+    _, free, _ = _run(drifting_bias_drive, hold=False)
     can = ctx.drive.can
     still, held_mask = standstill_mask(can.t_s, can.wheel_speed_mps, 1.0), ctx.calibration().standstill
     # held: the standstill samples less the rare one whose noise takes it past the rate gate

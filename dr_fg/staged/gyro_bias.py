@@ -69,7 +69,7 @@ class GyroBiasConfig(StagedConfig):
     gyro_sigma_radps: float = Field(float(np.radians(0.1)), gt=0.0)
     standstill_min_s: float = Field(1.0, ge=0.0)
     # The calibrated rate is held at 0 over the standstill samples. On the simulated 19-minute Nagoya
-    # drive (stops up to 50 s, the bias up to 0.07 deg/s off its fit) imu+gps-tc 0.522 -> 0.416
+    # drive (377 s of its 1140 standing, the bias up to 0.074 deg/s off its fit) imu+gps-tc 0.522 -> 0.416
     # m per 100 m, heading RMS 1.00 -> 0.58 deg; the 500 m seeds move by 0.001 at most (README).
     hold_at_standstill: bool = True
     # A wheel-speed sensor reads zero below a few tenths of a m/s, so a car that creeps off while
