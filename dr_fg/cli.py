@@ -288,7 +288,7 @@ def _print_table(metrics: dict) -> None:
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
     notes = _mounting_notes(metrics.get("diagnostics", {})) + _calibration_notes(metrics)
     for line in notes + _timing_notes(metrics) + _gap_notes(metrics):
-        console.print(line)
+        console.print(line, markup=False)  # notes name config sections in [brackets]
 
 
 def _gap_notes(metrics: dict) -> list[str]:
@@ -323,9 +323,16 @@ def _timing_notes(metrics: dict) -> list[str]:
     return []
 
 
+# A fit locked out by its own history turns away nearly every late reference (Nagoya, 19 minutes: the
+# gyro-bias fit 750 of the last 750); an urban drive's reflections alone turn away far fewer.
+LOCKOUT_SHARE = 0.5
+LOCKOUT_MIN_REJECTED = 20
+
+
 def _calibration_notes(metrics: dict) -> list[str]:
     """A line for each staged calibration that found too few references (its metrics entry is the
-    reason instead of a number): the staged methods then use that CAN stream uncorrected."""
+    reason instead of a number): the staged methods then use that CAN stream uncorrected. A line for
+    each fit that turned away most of its late references (locked out by its own history)."""
     cal = metrics.get("calibration", {})
     notes = []
     for key, what, stream in (
@@ -335,6 +342,17 @@ def _calibration_notes(metrics: dict) -> list[str]:
         if isinstance(cal.get(key), str):
             notes.append(
                 f"note: the staged {what} is {cal[key]}; the staged methods use the CAN {stream} as it is"
+            )
+    for key, what, remedy in (
+        ("wheel_scale", "wheel-scale", "dr-fg info compares the CAN speed with the Doppler speed"),
+        ("gyro_bias", "gyro-bias", "[gyro_bias] memory_s = 120 in a --config file fades old headings"),
+    ):
+        late, candidates = cal.get(f"{key}_late_rejected", 0), cal.get(f"{key}_late_candidates", 0)
+        if late >= LOCKOUT_MIN_REJECTED and late >= LOCKOUT_SHARE * candidates:
+            notes.append(
+                f"note: the staged {what} fit turned away {late} of the last {candidates} Doppler references "
+                "as off its growing-history fit: what it calibrates has probably drifted since, and the fit "
+                f"reports the old value ({remedy}; README, long drives)"
             )
     return notes
 

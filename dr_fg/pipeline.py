@@ -290,6 +290,8 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
         diagnostics["wheel_scale"] = float(scale_fit.scale)
         diagnostics["wheel_scale_samples"] = scale_fit.n_used
         diagnostics["wheel_scale_rejected"] = scale_fit.n_rejected
+        late = scale_fit.screening.late_innovation_rejections()
+        diagnostics["wheel_scale_late_rejected"], diagnostics["wheel_scale_late_candidates"] = late
     except DataError as err:
         scale = np.ones_like(can.t_s)
         diagnostics["wheel_scale"] = f"not calibrated: {err}"
@@ -315,6 +317,8 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
         diagnostics["gyro_bias_samples"] = bias_fit.n_used
         diagnostics["gyro_bias_standstill_samples"] = bias_fit.n_standstill
         diagnostics["gyro_bias_rejected"] = bias_fit.n_rejected
+        late = bias_fit.screening.late_innovation_rejections()
+        diagnostics["gyro_bias_late_rejected"], diagnostics["gyro_bias_late_candidates"] = late
     except DataError as err:
         bias, gyro_scale = np.zeros_like(can.t_s), np.zeros_like(can.t_s)
         diagnostics["gyro_bias_radps"] = f"not calibrated: {err}"

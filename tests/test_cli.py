@@ -268,6 +268,25 @@ def test_the_table_notes_a_calibration_without_references(capsys):
     assert "note:" not in capsys.readouterr().out
 
 
+@pytest.mark.parametrize(("late", "noted"), [(750, True), (374, False), (19, False)])
+def test_the_table_notes_a_calibration_locked_out_by_its_history(capsys, late, noted):
+    """Nagoya (19 minutes): the gyro-bias fit turned away 750 of its last 750 candidate headings."""
+    candidates = 750 if late > 100 else 30
+    cal = {
+        "gyro_bias_radps": -0.006,
+        "gyro_bias_late_rejected": late,
+        "gyro_bias_late_candidates": candidates,
+    }
+    _print_table({"drive": {"name": "d"}, "methods": {}, "calibration": cal})
+    out = " ".join(capsys.readouterr().out.split())
+    expected = (
+        f"note: the staged gyro-bias fit turned away {late} of the last {candidates} Doppler references as "
+        "off its growing-history fit: what it calibrates has probably drifted since, and the fit reports the "
+        "old value ([gyro_bias] memory_s = 120 in a --config file fades old headings; README, long drives)"
+    )
+    assert (expected in out) is noted and ("note:" in out) is noted
+
+
 @pytest.mark.parametrize(
     ("timing", "expected"),
     [

@@ -470,6 +470,10 @@ def test_a_fading_memory_follows_a_bias_that_drifts():
     assert np.max(np.abs(faded.bias_online[late] - truth[late])) < np.radians(0.015)
     assert np.max(np.abs(grown.bias_online[late] - truth[late])) > np.radians(0.03)
     assert faded.n_rejected < 100 < 1000 < grown.n_rejected
+    # the growing history is locked out at the end: it turns away every late heading and says so
+    late, candidates = grown.screening.late_innovation_rejections()
+    assert candidates == np.count_nonzero(t_ref > 900.0) and late == candidates  # every heading a candidate
+    assert faded.screening.late_innovation_rejections()[0] < 0.1 * candidates
     # before the ramp both have the old bias
     early = (t_ref > 200.0) & (t_ref < 300.0)
     for fit in (grown, faded):

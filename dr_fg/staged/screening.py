@@ -25,6 +25,9 @@ import numpy as np
 
 from dr_fg.errors import DataError
 
+LATE_SHARE = 0.25
+"""The last quarter of a drive's candidate references, over which a fit's late rejections are counted."""
+
 
 @dataclass(frozen=True)
 class Screening:
@@ -35,6 +38,7 @@ class Screening:
     n_rejected_low_speed: int
     n_rejected_variation: int
     n_rejected_innovation: int
+    candidates: np.ndarray  # (R,) bool: passed the first three tests (the innovation test's input)
 
     @property
     def n_used(self) -> int:
@@ -48,6 +52,15 @@ class Screening:
             + self.n_rejected_variation
             + self.n_rejected_innovation
         )
+
+    def late_innovation_rejections(self, share: float = LATE_SHARE) -> tuple[int, int]:
+        """(turned away by the innovation test, candidates) over the last ``share`` of the candidates
+        in time. A fit whose history has come to disagree with its reference (a gyro bias that drifts
+        away from the growing history's mean) turns most late samples away while still reporting its
+        old value, and the overall count hides it in a long drive's early acceptances."""
+        idx = np.flatnonzero(self.candidates)
+        late = idx[int(np.floor((1.0 - share) * idx.size)) :]
+        return int(np.count_nonzero(~self.accepted[late])), int(late.size)
 
     def no_reference(self, what: str, min_speed_mps: float) -> DataError:
         """The error of a fit left without enough references, with the rejection counts."""
@@ -171,4 +184,5 @@ def gate_innovations(masks, innovation, threshold: float, passes: int) -> Screen
         n_rejected_low_speed=int(low.sum()),
         n_rejected_variation=int(varies.sum()),
         n_rejected_innovation=int((candidates & ~accepted).sum()),
+        candidates=candidates,
     )
