@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from test_staged_synthetic import T0_GPS_S, Truth, drifting_vo, keep_satellites, simulate_gnss
 
-from dr_fg.errors import EstimationError
+from dr_fg.errors import ConfigError, EstimationError
 from dr_fg.evaluate import evaluate_trajectory
 from dr_fg.frames import wrap_angle
 from dr_fg.staged.calibration import fit_gyro_bias, fit_wheel_scale
-from dr_fg.staged.correction import HeadingFixes
+from dr_fg.staged.correction import CorrectionConfig, HeadingFixes
 from dr_fg.staged.dead_reckoning import dead_reckon, gyro_heading_at
 from dr_fg.staged.methods import (
     METHOD_NAMES,
@@ -185,6 +185,42 @@ def test_methods_rank_as_in_the_paper(drive, staged):
         bias_radps=0.0,
     )
     assert evaluate_trajectory(dr, drive["true_traj"])["error_per_100m_m"] > 2 * e["imu+gps-tc"]
+
+
+def test_the_smoothed_correction_betters_both_tc_methods(drive, staged):
+    """The same drive with the block offsets smoothed as a random walk (measured: imu+gps-tc 0.158 ->
+    0.134, vo+gps-tc 0.109 -> 0.081 m per 100 m). The VO drifts 4.8 deg/min, and the walk found for it
+    is faster than the dead reckoning's."""
+    d, st = drive, staged
+    smoothed = CorrectionConfig(offset="smoothed")
+    p0 = d["true_traj"].p_enu_m[0]
+    calibration = dict(
+        scale=st["scale"].scale_at(d["t_can"]),
+        bias_radps=st["bias"].bias_at(d["t_can"]),
+        gyro_scale_correction=st["bias"].scale_correction_at(d["t_can"]),
+    )
+    runs = {
+        "imu+gps-tc": imu_gps_tc(
+            d["t_can"],
+            d["wheel"],
+            d["gyro"],
+            st["tc"],
+            p0_enu_m=p0,
+            yaw0_rad=d["truth"].yaw0_rad,
+            config=smoothed,
+            **calibration,
+        ),
+        "vo+gps-tc": vo_gps_tc(d["vo"], st["tc"], p0_enu_m=p0, yaw0_rad=st["yaw0"], config=smoothed),
+    }
+    for name, run in runs.items():
+        block = evaluate_trajectory(st["runs"][name].trajectory, d["true_traj"])["error_per_100m_m"]
+        error = evaluate_trajectory(run.trajectory, d["true_traj"])["error_per_100m_m"]
+        assert error < 0.9 * block, name
+        assert run.diagnostics["n_blocks_outliers"] == 0 and run.diagnostics["heading_sigma_scale"] > 0
+    walk = {n: r.diagnostics["offset_walk_deg_per_min"] for n, r in runs.items()}
+    assert walk["imu+gps-tc"] < walk["vo+gps-tc"] < 4.8
+    with pytest.raises(ConfigError, match="sigma"):  # these conventional fixes state no sigma
+        vo_gps(d["vo"], st["conv"], p0_enu_m=p0, yaw0_rad=st["yaw0"], config=smoothed)
 
 
 def test_align_start_keeps_the_shape(drive):

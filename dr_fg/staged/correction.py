@@ -1,8 +1,9 @@
 """Correction of a relative trajectory's heading by absolute headings (paper 3.6).
 
 The relative trajectory (visual odometry, or wheel + gyro dead reckoning) is cut into consecutive blocks
-of ``window_s`` seconds. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` and anchor ``a = k_j - 1``
-(the last pose of the previous block; the first block's anchor is pose 0 itself):
+of ``window_s`` seconds from its first pose, and afresh from each *restart* (below), so that no block
+holds headings from both sides of one. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` and
+anchor ``a = k_j - 1`` (the last pose of the previous block; the first block's anchor is pose 0):
 
 1. ``delta_j`` is the circular mean of ``wrap(phi_t - theta_t)`` over the accepted absolute headings
    ``phi_t`` whose times fall inside the block, with ``theta_t`` the *uncorrected* relative yaw
@@ -28,18 +29,25 @@ of ``window_s`` seconds. For block ``j`` with poses ``k = k_j .. k_{j+1} - 1`` a
    from the already corrected trajectory, so the blocks join without a jump.
 
 Every step between poses keeps its length, and the corrected trajectory is continuous.
+
+Beyond the paper, ``CorrectionConfig.offset = "smoothed"`` takes the block offsets of step 1 as noisy
+measurements of a random-walk offset (:mod:`dr_fg.staged.offset_smoother`), whose intensity the
+headings themselves give by maximum likelihood; each pose then turns by the smoothed offset
+interpolated at its time, within the stretch between restarts it lies in.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
 
-from dr_fg.errors import DataError
+from dr_fg.errors import ConfigError, DataError
 from dr_fg.frames import rot_zyx, wrap_angle
 from dr_fg.staged.config import StagedConfig
+from dr_fg.staged.offset_smoother import fit_noise, smooth_offsets
 from dr_fg.trajectory import Trajectory
 
 
@@ -70,6 +78,18 @@ class CorrectionConfig(StagedConfig):
         ge=0.0,
         description="The gate widens by this per second since the last block with a used heading, so a "
         "relative trajectory that drifted through an outage is caught up with.",
+    )
+    offset: Literal["block", "smoothed"] = Field(
+        "block",
+        description="'block': each block turns by its own headings' mean offset (the paper). "
+        "'smoothed': the block offsets smoothed as a random walk (dr_fg.staged.offset_smoother), so a "
+        "relative trajectory that drifts little averages the absolute headings' noise over many blocks.",
+    )
+    offset_walk_rad2ps: float | None = Field(
+        None,
+        gt=0.0,
+        description="The random walk's intensity for 'smoothed', rad^2/s, with the headings' sigmas as "
+        "stated; None: the intensity and the sigmas' scale under which the block offsets are most likely.",
     )
 
 
@@ -151,12 +171,33 @@ class CorrectionResult:
     n_fixes_outside: int  # accepted headings outside the trajectory's time span (unused)
     crab_rad: float = 0.0  # the relative trajectory's crab angle that was removed (crab_angle_rad)
     n_fixes_gated: int = 0  # accepted headings outside the outlier gate (unused)
+    walk_rad2ps: float | None = None  # the random walk's intensity of a smoothed correction, rad^2/s
+    variance_scale: float | None = None  # and the scale of its headings' variances
+    n_blocks_outliers: int = 0  # blocks whose offset the smoothed correction left out as an outlier
 
 
 def _restarts_inside(t_s: np.ndarray, restarts_t_s) -> np.ndarray:
     """The restart times (sorted) after the first pose and up to the last, s."""
     restarts = np.sort(np.asarray(restarts_t_s, dtype=float).ravel())
     return restarts[(restarts > t_s[0]) & (restarts <= t_s[-1])]
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """The blocks of a correction: which block each pose is in, and per block its start time, stretch
+    (the restarts before it), offset, number of headings used, their weighted mean time and the
+    variance of one of them (``1 / mean weight``; both NaN without a used heading). The fixes outside
+    the trajectory's span and outside the outlier gate are counted."""
+
+    of_pose: np.ndarray  # (N,) int
+    t0_s: np.ndarray  # (B,)
+    stretch: np.ndarray  # (B,) int
+    offset_rad: np.ndarray  # (B,)
+    n_fixes: np.ndarray  # (B,) int
+    t_fix_s: np.ndarray  # (B,)
+    fix_var_rad2: np.ndarray  # (B,)
+    n_fixes_outside: int
+    n_fixes_gated: int
 
 
 def block_offsets(
@@ -168,35 +209,42 @@ def block_offsets(
     gate_deg: float | None = None,
     gate_growth_degps: float = 0.0,
     restarts_t_s=(),
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
-    """Per-pose block index and per-block (start time, offset, number of headings used), see the module
-    text; the relative heading compared with the fixes is the yaw plus ``crab_rad``. With ``gate_deg``,
-    a heading whose offset differs from the last block's by more than ``gate_deg + gate_growth_degps *
-    (seconds since that block)`` is not used. ``restarts_t_s``: the restarts of the module text, s.
-
-    Returns
-    -------
-    block_of_pose (N,) int, block_t0_s (B,), offset_rad (B,), n_fixes (B,), n_fixes_outside,
-    n_fixes_gated.
-    """
+) -> Blocks:
+    """The blocks of the module text's step 1; the relative heading compared with the fixes is the yaw
+    plus ``crab_rad``. With ``gate_deg``, a heading whose offset differs from the last block's by more
+    than ``gate_deg + gate_growth_degps * (seconds since that block)`` is not used. ``restarts_t_s``:
+    the restarts of the module text, s."""
     t = traj.t_s
-    block_of_pose = np.floor((t - t[0]) / window_s).astype(int)
-    n_blocks = int(block_of_pose[-1]) + 1
-    block_t0 = t[0] + window_s * np.arange(n_blocks)
+    restarts = _restarts_inside(t, restarts_t_s)
+    # each stretch between restarts has its own blocks, so that none mixes headings from either side
+    starts = np.concatenate([[t[0]], restarts])
+    length = np.append(restarts, t[-1]) - starts
+    n_in = np.maximum(np.ceil(length / window_s), 1).astype(int)
+    n_in[-1] = int(np.floor(length[-1] / window_s)) + 1  # the last pose opens a block of its own
+    first = np.concatenate([[0], np.cumsum(n_in)[:-1]])
+
+    def block_of(x: np.ndarray) -> np.ndarray:
+        k = np.searchsorted(restarts, x, side="right")
+        return first[k] + np.minimum(np.floor((x - starts[k]) / window_s).astype(int), n_in[k] - 1)
+
+    block_of_pose = block_of(t)
+    n_blocks = int(n_in.sum())
+    block_t0 = np.concatenate([s + window_s * np.arange(n) for s, n in zip(starts, n_in, strict=True)])
+    stretch = np.repeat(np.arange(n_in.size), n_in)
     use = fixes.usable()
     inside = use & (fixes.t_s >= t[0]) & (fixes.t_s <= t[-1])
     tf = fixes.t_s[inside]
     diff = wrap_angle(fixes.heading_rad[inside] - traj.yaw_at(tf) - crab_rad) if tf.size else np.zeros(0)
-    block_of_fix = np.minimum(np.floor((tf - t[0]) / window_s).astype(int), n_blocks - 1)
+    block_of_fix = block_of(tf)
     w = fixes.weights()[inside]
     offset = np.empty(n_blocks)
     n_fixes = np.zeros(n_blocks, dtype=int)
+    t_fix, var = np.full(n_blocks, np.nan), np.full(n_blocks, np.nan)
     n_gated = 0
     by_block = np.argsort(block_of_fix, kind="stable")
     starts = np.searchsorted(block_of_fix[by_block], np.arange(n_blocks + 1))
     last, t_last = initial_offset_rad, t[0]  # a block without a used heading keeps the last offset
-    restarts = _restarts_inside(t, restarts_t_s)
-    block_of_restart = np.floor((restarts - t[0]) / window_s).astype(int)
+    block_of_restart = first[1:]
     unknown_from = None  # the first block after a restart that has not had a used heading yet
     for j in range(n_blocks):
         if np.any(block_of_restart == j):
@@ -212,11 +260,13 @@ def block_offsets(
             last = float(np.arctan2(np.sum(ws * np.sin(d)), np.sum(ws * np.cos(d))))
             t_last = block_t0[j] + window_s
             n_fixes[j] = sel.size
+            t_fix[j], var[j] = np.sum(ws * tf[sel]) / np.sum(ws), 1.0 / np.mean(ws)
             if unknown_from is not None:
                 offset[unknown_from:j] = last
                 unknown_from = None
         offset[j] = last
-    return block_of_pose, block_t0, offset, n_fixes, int(use.sum() - inside.sum()), n_gated
+    n_outside = int(use.sum() - inside.sum())
+    return Blocks(block_of_pose, block_t0, stretch, offset, n_fixes, t_fix, var, n_outside, n_gated)
 
 
 def correct_heading(
@@ -249,8 +299,10 @@ def correct_heading(
             raise DataError(
                 f"heading fixes: {name} has shape {getattr(fixes, name).shape}, expected {fixes.t_s.shape}"
             )
+    if cfg.offset == "smoothed" and fixes.sigma_rad is None:
+        raise ConfigError("the smoothed heading correction needs each heading's sigma; these have none")
     crab = removed_crab_rad(traj, cfg)
-    block_of_pose, block_t0, offset, n_fixes, n_out, n_gated = block_offsets(
+    blocks = block_offsets(
         traj,
         fixes,
         cfg.window_s,
@@ -260,7 +312,11 @@ def correct_heading(
         cfg.outlier_gate_growth_degps,
         restarts_t_s,
     )
-    delta = offset[block_of_pose]
+    offset, noise, n_outliers = blocks.offset_rad, (None, None), 0
+    delta = offset[blocks.of_pose]
+    if cfg.offset == "smoothed":
+        span = np.radians(2.0 * cfg.outlier_gate_deg) if cfg.gate_outliers else 2.0 * np.pi
+        offset, delta, noise, n_outliers = _smoothed(traj.t_s, blocks, delta, cfg.offset_walk_rad2ps, span)
     Rz = rot_zyx(delta, 0.0, 0.0)
     # each step x_k - x_{k-1} is rotated by the delta of pose k's block: the anchor chain of the module
     # text; a step that ends at a restart (it crosses a CAN gap) takes the mean of the deltas either side
@@ -272,5 +328,40 @@ def correct_heading(
     p = np.vstack([p0, p0 + np.cumsum(steps, axis=0)])
     R = np.einsum("nij,njk->nik", Rz, traj.R_enu_body)
     return CorrectionResult(
-        Trajectory(traj.t_s.copy(), p, R), block_t0, offset, n_fixes, n_out, crab, n_gated
+        Trajectory(traj.t_s.copy(), p, R),
+        blocks.t0_s,
+        offset,
+        blocks.n_fixes,
+        blocks.n_fixes_outside,
+        crab,
+        blocks.n_fixes_gated,
+        *noise,
+        n_outliers,
     )
+
+
+def _smoothed(t_s, blocks: Blocks, delta, walk_rad2ps, outlier_span_rad):
+    """(per-block offset, per-pose offset, (intensity, variance scale), outliers) of the smoothed
+    correction: the blocks with used headings are the smoother's measurements, and each pose of a
+    stretch takes the smoothed offset interpolated at its time (before the stretch's first measurement
+    the first's, after its last the last's). Only the blocks before the drive's first used heading keep
+    ``initial_offset_rad``. ``outlier_span_rad``: the outlier gate's span."""
+    nodes = np.flatnonzero(blocks.n_fixes > 0)
+    t_node = blocks.t_fix_s[nodes]
+    z = np.unwrap(blocks.offset_rad[nodes])
+    segment = blocks.stretch[nodes]
+    var = blocks.fix_var_rad2[nodes]
+    if walk_rad2ps is None:
+        walk, scale = fit_noise(t_node, z, var, segment, outlier_span_rad=outlier_span_rad)
+    else:
+        walk, scale = walk_rad2ps, 1.0
+    x, inlier = smooth_offsets(
+        t_node, z, var, walk, segment, variance_scale=scale, outlier_span_rad=outlier_span_rad
+    )
+    offset, delta = blocks.offset_rad.copy(), delta.copy()
+    offset[nodes] = wrap_angle(x)
+    pose_segment = blocks.stretch[blocks.of_pose]
+    for k in np.unique(segment):
+        sel = (pose_segment == k) & (blocks.of_pose >= nodes[0])
+        delta[sel] = wrap_angle(np.interp(t_s[sel], t_node[segment == k], x[segment == k]))
+    return offset, delta, (walk, scale), int(np.count_nonzero(~inlier))

@@ -120,18 +120,19 @@ def _corrected(
     name: str, rel: Trajectory, fixes: HeadingFixes, config: CorrectionConfig | None, restarts_t_s=()
 ) -> MethodResult:
     res: CorrectionResult = correct_heading(rel, fixes, config=config, restarts_t_s=restarts_t_s)
-    return MethodResult(
-        name,
-        res.trajectory,
-        {
-            "n_fixes_used": int(res.n_fixes.sum()),
-            "n_fixes_outside": res.n_fixes_outside,
-            "crab_deg": float(np.degrees(res.crab_rad)),
-            "n_fixes_gated": res.n_fixes_gated,
-            "n_blocks": int(res.n_fixes.size),
-            "n_blocks_corrected": int(np.count_nonzero(res.n_fixes)),
-        },
-    )
+    diagnostics = {
+        "n_fixes_used": int(res.n_fixes.sum()),
+        "n_fixes_outside": res.n_fixes_outside,
+        "crab_deg": float(np.degrees(res.crab_rad)),
+        "n_fixes_gated": res.n_fixes_gated,
+        "n_blocks": int(res.n_fixes.size),
+        "n_blocks_corrected": int(np.count_nonzero(res.n_fixes)),
+    }
+    if res.walk_rad2ps is not None:  # the smoothed correction: its random walk as a drift in a minute
+        diagnostics["offset_walk_deg_per_min"] = float(np.degrees(np.sqrt(60.0 * res.walk_rad2ps)))
+        diagnostics["heading_sigma_scale"] = float(np.sqrt(res.variance_scale))
+        diagnostics["n_blocks_outliers"] = res.n_blocks_outliers
+    return MethodResult(name, res.trajectory, diagnostics)
 
 
 def vo(vo_traj: Trajectory, *, p0_enu_m, yaw0_rad: float) -> MethodResult:

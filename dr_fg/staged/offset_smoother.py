@@ -1,0 +1,162 @@
+"""Smoothing of the block heading offsets of the correction (:mod:`dr_fg.staged.correction`) over time.
+
+The paper's correction turns each block by the mean offset of its own absolute headings, so every
+block's heading carries that block's noise in full, however little the relative trajectory drifted.
+Here the offset is a random walk, ``delta(t') - delta(t) ~ N(0, q (t' - t))``: ``q`` (rad^2/s) is the
+relative trajectory's heading drift, and each block's mean offset ``z_j`` measures it with variance
+``c r_j``. A Kalman filter runs forward over the blocks and a Rauch-Tung-Striebel pass backward, so the
+smoothed offset of a block weighs its own headings against its neighbours' by how far the relative
+trajectory can have turned in between. ``q -> infinity`` gives back the paper's block means; ``q = 0``
+one weighted mean for the whole drive.
+
+``r_j`` is the variance of one of the block's headings, not of their mean: the headings of a block come
+from overlapping time-series windows and share most of their errors. ``c`` scales the headings' own
+sigmas, which a reflected signal can leave optimistic.
+
+Outliers: a block offset may come from a reflection that the acceptance tests and the correction's
+gate let through, degrees off with a sigma below one. The measurement model is therefore a mixture:
+with probability ``OUTLIER_SHARE`` an offset is spread evenly over the gate's span, and the filter
+leaves out (and counts) a block that is likelier an outlier than not, about 3.5 sigma off.
+
+``q`` and ``c`` are chosen by maximum likelihood of the filter's innovations over a grid
+(:func:`fit_noise`), so a VO that drifts 0.05 deg per minute averages the headings over minutes and a
+dead reckoning that drifts 0.4 deg per minute over seconds. A restart (a time from which the relative
+heading no longer follows from before it, see the correction) makes the offset unknown again: each
+stretch between restarts is filtered and smoothed on its own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dr_fg.errors import DataError
+
+WALK_GRID_RAD2PS = np.logspace(-12.0, -2.0, 41)
+"""The random-walk intensities q (rad^2/s) the likelihood chooses from: a drift of 0.0005 deg to
+5 deg in a minute."""
+
+VARIANCE_SCALE_GRID = 2.0 ** np.arange(-2, 5)
+"""The scales c of the headings' variances the likelihood chooses from: sigmas from half to four times
+those stated (a TC heading's sigma ran 1.7 times its error on the demo drive; a reflection's
+conventional fix can be degrees off with a sigma below one)."""
+
+OUTLIER_SHARE = 0.05
+"""Prior probability that a block offset is an outlier."""
+
+DIFFUSE_RAD2 = 1.0
+"""Variance of the zero-mean offset before a stretch's first measurement, rad^2: unknown."""
+
+
+def _filter(t_s, z_rad, var_rad2, segment, q, scale, outlier_span_rad):
+    """Forward filter for every (q, c) pair at once: (prior mean, prior var, posterior mean, posterior
+    var, inlier), each (n, m) for n measurements and m pairs, and the log-likelihood (m,)."""
+    n, m = t_s.size, q.size
+    x_pri, p_pri, x_post, p_post = (np.empty((n, m)) for _ in range(4))
+    inlier = np.ones((n, m), dtype=bool)
+    x, p, loglik = np.zeros(m), np.full(m, DIFFUSE_RAD2), np.zeros(m)
+    for i in range(n):
+        linked = i > 0 and segment[i] == segment[i - 1]
+        if not linked:
+            x, p = np.zeros(m), np.full(m, DIFFUSE_RAD2)  # a stretch's start: the offset is unknown
+        else:
+            p = p + q * (t_s[i] - t_s[i - 1])
+        x_pri[i], p_pri[i] = x, p
+        s = p + scale * var_rad2[i]
+        nu = z_rad[i] - x
+        density = np.exp(-0.5 * nu * nu / s) / np.sqrt(2.0 * np.pi * s)
+        if outlier_span_rad is not None and linked:  # a stretch's first measurement initialises it
+            spread = OUTLIER_SHARE / outlier_span_rad
+            inlier[i] = (1.0 - OUTLIER_SHARE) * density >= spread
+            loglik += np.log((1.0 - OUTLIER_SHARE) * density + spread)
+        elif linked:
+            loglik += np.log(density)
+        k = np.where(inlier[i], p / s, 0.0)
+        x, p = x + k * nu, (1.0 - k) * p
+        x_post[i], p_post[i] = x, p
+    return x_pri, p_pri, x_post, p_post, inlier, loglik
+
+
+def _check(t_s, z_rad, var_rad2, segment):
+    t, z, r = (np.asarray(a, dtype=float) for a in (t_s, z_rad, var_rad2))
+    seg = np.zeros(t.shape, dtype=int) if segment is None else np.asarray(segment)
+    if not (t.ndim == 1 and z.shape == t.shape and r.shape == t.shape and seg.shape == t.shape):
+        raise DataError(
+            f"offset smoother: times {t.shape}, offsets {z.shape}, variances {r.shape} and segments "
+            f"{seg.shape} must be 1-D of one length"
+        )
+    bad = np.flatnonzero(~(np.isfinite(t) & np.isfinite(z) & np.isfinite(r) & (r > 0)))
+    if bad.size:
+        raise DataError(
+            "offset smoother: a time, offset or variance is not finite (or the variance not positive)",
+            epoch=int(bad[0]),
+        )
+    if np.any(np.diff(t) < 0) or np.any(np.diff(seg) < 0):
+        raise DataError("offset smoother: times and segments must not decrease")
+    return t, z, r, seg
+
+
+def smooth_offsets(
+    t_s,
+    z_rad,
+    var_rad2,
+    q_rad2ps: float,
+    segment=None,
+    *,
+    variance_scale: float = 1.0,
+    outlier_span_rad: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed random-walk offsets at the measurement times (module text).
+
+    Parameters
+    ----------
+    t_s : (n,) measurement times, s, not decreasing.
+    z_rad : (n,) measured offsets, rad, unwrapped (no 2 pi jumps between neighbours).
+    var_rad2 : (n,) their variances, rad^2, positive.
+    q_rad2ps : random-walk intensity, rad^2/s, >= 0.
+    segment : (n,) int, not decreasing: the stretch (restarts before it) of each measurement.
+    variance_scale : c, multiplying every variance.
+    outlier_span_rad : the span (rad) over which an outlier spreads; None: no outliers (Gaussian).
+
+    Returns
+    -------
+    (n,) smoothed offsets, rad, and (n,) bool, False for a measurement left out as an outlier.
+    """
+    t, z, r, seg = _check(t_s, z_rad, var_rad2, segment)
+    if not (np.isfinite(q_rad2ps) and q_rad2ps >= 0 and np.isfinite(variance_scale) and variance_scale > 0):
+        raise DataError(
+            f"offset smoother: need a random-walk intensity >= 0 and a variance scale > 0, got "
+            f"{q_rad2ps!r} and {variance_scale!r}"
+        )
+    if t.size == 0:
+        return np.zeros(0), np.zeros(0, dtype=bool)
+    x_pri, p_pri, x_post, p_post, inlier, _ = _filter(
+        t, z, r, seg, np.array([float(q_rad2ps)]), np.array([float(variance_scale)]), outlier_span_rad
+    )
+    x = x_post[:, 0].copy()
+    for i in range(t.size - 2, -1, -1):
+        if seg[i + 1] == seg[i]:
+            gain = p_post[i, 0] / p_pri[i + 1, 0]
+            x[i] = x_post[i, 0] + gain * (x[i + 1] - x_pri[i + 1, 0])
+    return x, inlier[:, 0]
+
+
+def fit_noise(
+    t_s,
+    z_rad,
+    var_rad2,
+    segment=None,
+    *,
+    outlier_span_rad: float | None = None,
+    walk_grid_rad2ps=WALK_GRID_RAD2PS,
+    variance_scale_grid=VARIANCE_SCALE_GRID,
+) -> tuple[float, float]:
+    """The (q, c) of the grids under which the measured offsets are most likely (the forward filter's
+    innovations; arguments as :func:`smooth_offsets`). With fewer than three measurements that share
+    a stretch with the one before them: the largest q (the paper's block means) and c = 1."""
+    t, z, r, seg = _check(t_s, z_rad, var_rad2, segment)
+    q_grid, c_grid = (np.asarray(g, dtype=float).ravel() for g in (walk_grid_rad2ps, variance_scale_grid))
+    if np.count_nonzero(np.diff(seg) == 0) < 3:
+        return float(q_grid.max()), 1.0
+    q, c = (a.ravel() for a in np.meshgrid(q_grid, c_grid))
+    best = int(np.argmax(_filter(t, z, r, seg, q, c, outlier_span_rad)[5]))
+    return float(q[best]), float(c[best])
