@@ -217,19 +217,19 @@ def block_offsets(
     t = traj.t_s
     restarts = _restarts_inside(t, restarts_t_s)
     # each stretch between restarts has its own blocks, so that none mixes headings from either side
-    starts = np.concatenate([[t[0]], restarts])
-    length = np.append(restarts, t[-1]) - starts
+    stretch_t0 = np.concatenate([[t[0]], restarts])
+    length = np.append(restarts, t[-1]) - stretch_t0
     n_in = np.maximum(np.ceil(length / window_s), 1).astype(int)
     n_in[-1] = int(np.floor(length[-1] / window_s)) + 1  # the last pose opens a block of its own
     first = np.concatenate([[0], np.cumsum(n_in)[:-1]])
 
     def block_of(x: np.ndarray) -> np.ndarray:
         k = np.searchsorted(restarts, x, side="right")
-        return first[k] + np.minimum(np.floor((x - starts[k]) / window_s).astype(int), n_in[k] - 1)
+        return first[k] + np.minimum(np.floor((x - stretch_t0[k]) / window_s).astype(int), n_in[k] - 1)
 
     block_of_pose = block_of(t)
     n_blocks = int(n_in.sum())
-    block_t0 = np.concatenate([s + window_s * np.arange(n) for s, n in zip(starts, n_in, strict=True)])
+    block_t0 = np.concatenate([s + window_s * np.arange(n) for s, n in zip(stretch_t0, n_in, strict=True)])
     stretch = np.repeat(np.arange(n_in.size), n_in)
     use = fixes.usable()
     inside = use & (fixes.t_s >= t[0]) & (fixes.t_s <= t[-1])

@@ -16,7 +16,8 @@ sigmas, which a reflected signal can leave optimistic.
 Outliers: a block offset may come from a reflection that the acceptance tests and the correction's
 gate let through, degrees off with a sigma below one. The measurement model is therefore a mixture:
 with probability ``OUTLIER_SHARE`` an offset is spread evenly over the gate's span, and the filter
-leaves out (and counts) a block that is likelier an outlier than not, about 3.5 sigma off.
+leaves out (and counts) a block that is likelier an outlier than not: 3.5 sigma off for a 0.3 deg sigma
+and the correction's 10 deg gate.
 
 ``q`` and ``c`` are chosen by maximum likelihood of the filter's innovations over a grid
 (:func:`fit_noise`), so a VO that drifts 0.05 deg per minute averages the headings over minutes and a
@@ -32,8 +33,8 @@ import numpy as np
 from dr_fg.errors import DataError
 
 WALK_GRID_RAD2PS = np.logspace(-12.0, -2.0, 41)
-"""The random-walk intensities q (rad^2/s) the likelihood chooses from: a drift of 0.0005 deg to
-5 deg in a minute."""
+"""The random-walk intensities q (rad^2/s) the likelihood chooses from: a drift of 0.0004 deg to 44 deg
+in a minute (the largest is the paper's blocks in effect)."""
 
 VARIANCE_SCALE_GRID = 2.0 ** np.arange(-2, 5)
 """The scales c of the headings' variances the likelihood chooses from: sigmas from half to four times
