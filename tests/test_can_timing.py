@@ -175,28 +175,6 @@ def test_the_simulated_latency_is_checked():
         scenario("open-sky", can_latency_s=1.5)
 
 
-@pytest.fixture(scope="module")
-def adis_drive():
-    """The rtklibexplorer car drive: ADIS16465 yaw rate at 100 Hz (its z axis points up: mounted turned
-    180 deg about x and z from forward-right-down) on the IMU's own clock mapped linearly onto the GPST
-    span of its time tag, and the RTK velocity's course at 4 Hz (fixed solutions above 3 m/s)."""
-    from conftest import shared_path
-
-    folder = shared_path("drives", "rtklibexplorer_drive_0708")
-    imu = np.loadtxt(folder / "imu_1934.csv", delimiter=",")
-    tick = imu[:, 6]
-    start_s = 19 * 3600 + 34 * 60 + 21.854  # GPST second of the day at the first tick
-    t_imu = start_s + (tick - tick[0]) / (tick[-1] - tick[0]) * 548.731
-    rows = [line.split() for line in (folder / "gnss_1934_sf.pos").read_text().splitlines()]
-    rows = [r for r in rows if r and not r[0].startswith("%")]
-    hms = np.array([[float(x) for x in r[1].split(":")] for r in rows])
-    t_rtk = hms @ [3600.0, 60.0, 1.0]
-    quality = np.array([float(r[5]) for r in rows])
-    vn, ve = (np.array([float(r[k]) for r in rows]) for k in (15, 16))
-    ok = (quality == 1) & (np.hypot(vn, ve) > 3.0)
-    return t_imu, np.radians(imu[:, 5]), t_rtk[ok], np.arctan2(vn, ve)[ok], np.hypot(vn, ve)[ok]
-
-
 def test_the_real_imu_runs_late_and_a_shift_of_its_stamps_moves_the_estimate_by_as_much(adis_drive):
     """Measured: +57 +- 8 ms over 19 turns. The turns disagree (4-21 ms in the first two minutes, 64-98
     ms after five): the IMU clock may drift within the linear mapping of its time tag, or the RTK course,

@@ -12,7 +12,9 @@ from test_staged_correction import T_GNSS, TRUTH, YAW_ALONE, aligned_vo, true_fi
 from dr_fg.errors import ConfigError, DataError
 from dr_fg.evaluate import heading_error
 from dr_fg.frames import wrap_angle
+from dr_fg.staged.calibration import fit_gyro_bias
 from dr_fg.staged.correction import CorrectionConfig, HeadingFixes, correct_heading
+from dr_fg.staged.dead_reckoning import dead_reckon
 from dr_fg.staged.offset_smoother import DIFFUSE_RAD2, fit_noise, smooth_offsets
 from dr_fg.trajectory import Trajectory
 
@@ -186,3 +188,35 @@ def test_a_restart_separates_the_smoothed_offsets_either_side():
     joined = correct_heading(vo, fixes, config=smoothed)
     err = np.degrees(wrap_angle(joined.trajectory.yaw_rad - TRUTH.yaw(vo.t_s - T_GNSS[0])))
     assert np.ptp(err) < 1.0  # one slow walk cannot jump by 3 deg
+
+
+def test_on_a_real_gyro_a_timing_error_makes_the_offset_turn_driven(adis_drive):
+    """The rtklibexplorer car's ADIS16465 (9 minutes, curvy roads), dead-reckoned on its bias fitted to
+    the RTK course, corrected by that course with 0.5 deg of noise held over each 1 s (seeded). The
+    offset between the two is then not a slow drift: the IMU stamps run late (57 ms, estimated in
+    test_can_timing) and the course is the antenna's, whose lever arm the recording does not give, so
+    the offset moves in every turn. The likelihood takes a walk of 3.3 deg a minute and the smoothed
+    heading is worse than the paper's blocks (0.55 against 0.42 deg RMS, measured); with the 57 ms
+    taken off, the walk falls to 1.9 deg a minute and the two nearly agree (0.40 against 0.39)."""
+    t_imu, rate, t_ref, course, speed = adis_drive
+    rng = np.random.default_rng(1)
+    held = rng.normal(0.0, np.radians(0.5), int(t_ref[-1] - t_ref[0]) + 1)[(t_ref - t_ref[0]).astype(int)]
+    fixes = HeadingFixes(
+        t_ref, wrap_angle(course + held), np.ones(t_ref.size, bool), np.full(t_ref.size, np.radians(0.5))
+    )
+    figures = {}
+    for shift in (0.0, -0.057):
+        t = t_imu + shift
+        bias = fit_gyro_bias(t, rate, t_ref, course, ref_speed_mps=speed).bias_radps
+        dr = dead_reckon(
+            t, np.interp(t, t_ref, speed), rate, p0_enu_m=np.zeros(3), yaw0_rad=course[0], bias_radps=bias
+        )
+        for offset in ("block", "smoothed"):
+            res = correct_heading(dr, fixes, config=CorrectionConfig(remove_crab=False, offset=offset))
+            err = wrap_angle(res.trajectory.yaw_at(t_ref) - course)
+            walk = None if res.walk_rad2ps is None else np.degrees(np.sqrt(60.0 * res.walk_rad2ps))
+            figures[shift, offset] = (float(np.degrees(np.sqrt(np.mean(err**2)))), walk)
+    assert figures[0.0, "block"][0] == pytest.approx(0.42, abs=0.02)
+    assert figures[0.0, "smoothed"] == pytest.approx((0.55, 3.3), abs=0.05)
+    assert figures[-0.057, "block"][0] == pytest.approx(0.39, abs=0.02)
+    assert figures[-0.057, "smoothed"] == pytest.approx((0.40, 1.9), abs=0.05)
