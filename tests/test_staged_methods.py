@@ -189,7 +189,7 @@ def test_methods_rank_as_in_the_paper(drive, staged):
 
 def test_the_smoothed_correction_betters_both_tc_methods(drive, staged):
     """The same drive with the block offsets smoothed as a random walk (measured: imu+gps-tc 0.158 ->
-    0.134, vo+gps-tc 0.109 -> 0.081 m per 100 m). The VO drifts 4.8 deg/min, and the walk found for it
+    0.132, vo+gps-tc 0.109 -> 0.085 m per 100 m). The VO drifts 4.8 deg/min, and the walk found for it
     is faster than the dead reckoning's."""
     d, st = drive, staged
     smoothed = CorrectionConfig(offset="smoothed")

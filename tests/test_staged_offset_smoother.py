@@ -27,15 +27,23 @@ def measurements(seed=0, n=60, q=1e-6, sigma=0.0035):
     return t, truth + rng.normal(0.0, np.sqrt(var)), var, truth
 
 
-def dense_least_squares(t, z, var, q):
-    """min sum (z - x)^2 / var + sum (x_i+1 - x_i)^2 / (q dt) + x_0^2 / DIFFUSE, by the normal equations."""
+def dense_least_squares(t, z, var, q, turn=None, a=0.0):
+    """min sum (z - x)^2 / var + sum (x_i+1 - x_i)^2 / (q dt + a dturn^2) + x_0^2 / DIFFUSE, by the
+    normal equations."""
     n = t.size
     A = np.diag(1.0 / var)
     A[0, 0] += 1.0 / DIFFUSE_RAD2
-    w = 1.0 / (q * np.diff(t))
+    w = 1.0 / (q * np.diff(t) + a * np.diff(np.zeros(n) if turn is None else turn) ** 2)
     for i in range(n - 1):
         A[i : i + 2, i : i + 2] += w[i] * np.array([[1.0, -1.0], [-1.0, 1.0]])
     return np.linalg.solve(A, z / var)
+
+
+def turning(t, seed=8):
+    """An unwrapped yaw that turns 90 deg in 10 s now and then and keeps straight in between, rad."""
+    rng = np.random.default_rng(seed)
+    rate = np.where(np.sin(t / 20.0) > 0.7, np.radians(9.0), 0.0) * rng.choice([-1.0, 1.0])
+    return np.concatenate([[0.0], np.cumsum(rate[1:] * np.diff(t))])
 
 
 @pytest.mark.parametrize("q", [1e-9, 1e-6, 1e-4])
@@ -47,6 +55,10 @@ def test_the_smoother_solves_the_random_walk_least_squares(q):
     # a common scale of the variances is the same problem as q / scale
     x2, _ = smooth_offsets(t, z, var, 3.0 * q, variance_scale=3.0)
     np.testing.assert_allclose(x2, dense_least_squares(t, z, 3.0 * var, 3.0 * q), atol=1e-12)
+    # and a turn term adds a dturn^2 to each step's variance
+    turn = turning(t)
+    x3, _ = smooth_offsets(t, z, var, q, turn_rad=turn, turn_walk=1e-4)
+    np.testing.assert_allclose(x3, dense_least_squares(t, z, var, q, turn, 1e-4), atol=1e-12)
 
 
 def test_its_limits_are_the_block_means_and_one_weighted_mean():
@@ -75,11 +87,24 @@ def test_a_restart_splits_the_smoothing():
 @pytest.mark.parametrize(("q", "scale"), [(1e-8, 1.0), (1e-6, 4.0), (1e-6, 0.25)])
 def test_the_likelihood_finds_the_random_walk_and_the_sigmas_scale(q, scale):
     """Within one grid step (a factor 10^0.25 in q, 2 in the variance) of the truth on 2000
-    measurements, whose true variances are ``scale`` times those stated."""
+    measurements, whose true variances are ``scale`` times those stated; no turn term without turns."""
     t, z, var, truth = measurements(seed=4, n=2000, q=q)
     z = truth + np.sqrt(scale) * (z - truth)
-    q_fit, c_fit = fit_noise(t, z, var)
-    assert abs(np.log10(q_fit / q)) <= 0.25 and abs(np.log2(c_fit / scale)) <= 1.0
+    q_fit, a_fit, c_fit = fit_noise(t, z, var)
+    assert abs(np.log10(q_fit / q)) <= 0.25 and abs(np.log2(c_fit / scale)) <= 1.0 and a_fit == 0.0
+
+
+def test_the_likelihood_finds_a_drift_that_comes_with_the_turns():
+    """Offsets that move by 1 % of each angle turned (a = 1e-4), and not in time: the turn term comes
+    out within one grid step (a factor 10^0.5), the walk in time below 0.05 deg a minute."""
+    rng = np.random.default_rng(9)
+    t = np.cumsum(rng.uniform(1.0, 3.0, 2000))
+    turn = turning(t)
+    truth = np.cumsum(rng.normal(0.0, 0.01 * np.abs(np.diff(turn, prepend=0.0))))
+    var = np.full(t.size, np.radians(0.2) ** 2)
+    z = truth + rng.normal(0.0, np.sqrt(var))
+    q_fit, a_fit, c_fit = fit_noise(t, z, var, turn_rad=turn)
+    assert abs(np.log10(a_fit / 1e-4)) <= 0.5 and q_fit < 1e-8 and c_fit == 1.0
 
 
 def test_an_outlier_is_left_out_and_counted():
@@ -97,7 +122,7 @@ def test_an_outlier_is_left_out_and_counted():
 
 def test_the_likelihood_needs_three_linked_measurements():
     t, z, var, _ = measurements(seed=5, n=4)
-    assert fit_noise(t, z, var, segment=[0, 1, 1, 2]) == (1e-2, 1.0)  # the grid's largest q: blocks
+    assert fit_noise(t, z, var, segment=[0, 1, 1, 2]) == (1e-2, 0.0, 1.0)  # the grid's largest q: blocks
     assert fit_noise(t, z, var)[0] < 1e-2
 
 
@@ -190,33 +215,31 @@ def test_a_restart_separates_the_smoothed_offsets_either_side():
     assert np.ptp(err) < 1.0  # one slow walk cannot jump by 3 deg
 
 
-def test_on_a_real_gyro_a_timing_error_makes_the_offset_turn_driven(adis_drive):
+def test_on_a_real_gyro_the_turn_term_takes_up_a_timing_error(adis_drive):
     """The rtklibexplorer car's ADIS16465 (9 minutes, curvy roads), dead-reckoned on its bias fitted to
     the RTK course, corrected by that course with 0.5 deg of noise held over each 1 s (seeded). The
-    offset between the two is then not a slow drift: the IMU stamps run late (57 ms, estimated in
+    offset between the two is not a slow drift alone: the IMU stamps run late (57 ms, estimated in
     test_can_timing) and the course is the antenna's, whose lever arm the recording does not give, so
-    the offset moves in every turn. The likelihood takes a walk of 3.3 deg a minute and the smoothed
-    heading is worse than the paper's blocks (0.55 against 0.42 deg RMS, measured); with the 57 ms
-    taken off, the walk falls to 1.9 deg a minute and the two nearly agree (0.40 against 0.39)."""
+    the offset moves in every turn. Measured: the blocks 0.42 deg RMS, smoothed 0.38 with a turn term of
+    5.6 % of the angle turned; with the 57 ms taken off, 0.39 and 0.34 with 1.8 %. Without the turn term
+    the smoothed heading was the worse one (0.55 and 0.40 deg, walks of 3.3 and 1.9 deg a minute)."""
     t_imu, rate, t_ref, course, speed = adis_drive
     rng = np.random.default_rng(1)
     held = rng.normal(0.0, np.radians(0.5), int(t_ref[-1] - t_ref[0]) + 1)[(t_ref - t_ref[0]).astype(int)]
-    fixes = HeadingFixes(
-        t_ref, wrap_angle(course + held), np.ones(t_ref.size, bool), np.full(t_ref.size, np.radians(0.5))
-    )
+    sigma = np.full(t_ref.size, np.radians(0.5))
+    fixes = HeadingFixes(t_ref, wrap_angle(course + held), np.ones(t_ref.size, bool), sigma)
     figures = {}
     for shift in (0.0, -0.057):
         t = t_imu + shift
         bias = fit_gyro_bias(t, rate, t_ref, course, ref_speed_mps=speed).bias_radps
-        dr = dead_reckon(
-            t, np.interp(t, t_ref, speed), rate, p0_enu_m=np.zeros(3), yaw0_rad=course[0], bias_radps=bias
-        )
+        speed_at = np.interp(t, t_ref, speed)
+        dr = dead_reckon(t, speed_at, rate, p0_enu_m=np.zeros(3), yaw0_rad=course[0], bias_radps=bias)
         for offset in ("block", "smoothed"):
             res = correct_heading(dr, fixes, config=CorrectionConfig(remove_crab=False, offset=offset))
             err = wrap_angle(res.trajectory.yaw_at(t_ref) - course)
-            walk = None if res.walk_rad2ps is None else np.degrees(np.sqrt(60.0 * res.walk_rad2ps))
-            figures[shift, offset] = (float(np.degrees(np.sqrt(np.mean(err**2)))), walk)
-    assert figures[0.0, "block"][0] == pytest.approx(0.42, abs=0.02)
-    assert figures[0.0, "smoothed"] == pytest.approx((0.55, 3.3), abs=0.05)
-    assert figures[-0.057, "block"][0] == pytest.approx(0.39, abs=0.02)
-    assert figures[-0.057, "smoothed"] == pytest.approx((0.40, 1.9), abs=0.05)
+            turn = None if res.turn_walk is None else 100.0 * np.sqrt(res.turn_walk)
+            figures[shift, offset] = (float(np.degrees(np.sqrt(np.mean(err**2)))), turn)
+    assert figures[0.0, "block"][0] == pytest.approx(0.42, abs=0.01)
+    assert figures[0.0, "smoothed"] == pytest.approx((0.38, 5.6), abs=0.05)
+    assert figures[-0.057, "block"][0] == pytest.approx(0.39, abs=0.01)
+    assert figures[-0.057, "smoothed"] == pytest.approx((0.34, 1.8), abs=0.05)

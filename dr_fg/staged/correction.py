@@ -89,7 +89,8 @@ class CorrectionConfig(StagedConfig):
         None,
         gt=0.0,
         description="The random walk's intensity for 'smoothed', rad^2/s, with the headings' sigmas as "
-        "stated; None: the intensity and the sigmas' scale under which the block offsets are most likely.",
+        "stated and no turn term; None: the intensity, the turn term and the sigmas' scale under which "
+        "the block offsets are most likely.",
     )
 
 
@@ -172,6 +173,7 @@ class CorrectionResult:
     crab_rad: float = 0.0  # the relative trajectory's crab angle that was removed (crab_angle_rad)
     n_fixes_gated: int = 0  # accepted headings outside the outlier gate (unused)
     walk_rad2ps: float | None = None  # the random walk's intensity of a smoothed correction, rad^2/s
+    turn_walk: float | None = None  # its variance per squared angle turned
     variance_scale: float | None = None  # and the scale of its headings' variances
     n_blocks_outliers: int = 0  # blocks whose offset the smoothed correction left out as an outlier
 
@@ -312,11 +314,11 @@ def correct_heading(
         cfg.outlier_gate_growth_degps,
         restarts_t_s,
     )
-    offset, noise, n_outliers = blocks.offset_rad, (None, None), 0
+    offset, noise, n_outliers = blocks.offset_rad, (None, None, None), 0
     delta = offset[blocks.of_pose]
     if cfg.offset == "smoothed":
         span = np.radians(2.0 * cfg.outlier_gate_deg) if cfg.gate_outliers else 2.0 * np.pi
-        offset, delta, noise, n_outliers = _smoothed(traj.t_s, blocks, delta, cfg.offset_walk_rad2ps, span)
+        offset, delta, noise, n_outliers = _smoothed(traj, blocks, delta, cfg.offset_walk_rad2ps, span)
     Rz = rot_zyx(delta, 0.0, 0.0)
     # each step x_k - x_{k-1} is rotated by the delta of pose k's block: the anchor chain of the module
     # text; a step that ends at a restart (it crosses a CAN gap) takes the mean of the deltas either side
@@ -340,23 +342,34 @@ def correct_heading(
     )
 
 
-def _smoothed(t_s, blocks: Blocks, delta, walk_rad2ps, outlier_span_rad):
-    """(per-block offset, per-pose offset, (intensity, variance scale), outliers) of the smoothed
-    correction: the blocks with used headings are the smoother's measurements, and each pose of a
-    stretch takes the smoothed offset interpolated at its time (before the stretch's first measurement
-    the first's, after its last the last's). Only the blocks before the drive's first used heading keep
-    ``initial_offset_rad``. ``outlier_span_rad``: the outlier gate's span."""
+def _smoothed(traj: Trajectory, blocks: Blocks, delta, walk_rad2ps, outlier_span_rad):
+    """(per-block offset, per-pose offset, (intensity, turn term, variance scale), outliers) of the
+    smoothed correction: the blocks with used headings are the smoother's measurements, the angle
+    turned between them the relative trajectory's, and each pose of a stretch takes the smoothed offset
+    interpolated at its time (before the stretch's first measurement the first's, after its last the
+    last's). Only the blocks before the drive's first used heading keep ``initial_offset_rad``.
+    ``outlier_span_rad``: the outlier gate's span."""
+    t_s = traj.t_s
     nodes = np.flatnonzero(blocks.n_fixes > 0)
     t_node = blocks.t_fix_s[nodes]
     z = np.unwrap(blocks.offset_rad[nodes])
     segment = blocks.stretch[nodes]
     var = blocks.fix_var_rad2[nodes]
+    turn = np.interp(t_node, t_s, traj.yaw_unwrapped_rad)
     if walk_rad2ps is None:
-        walk, scale = fit_noise(t_node, z, var, segment, outlier_span_rad=outlier_span_rad)
+        noise = fit_noise(t_node, z, var, segment, turn_rad=turn, outlier_span_rad=outlier_span_rad)
     else:
-        walk, scale = walk_rad2ps, 1.0
+        noise = (walk_rad2ps, 0.0, 1.0)
     x, inlier = smooth_offsets(
-        t_node, z, var, walk, segment, variance_scale=scale, outlier_span_rad=outlier_span_rad
+        t_node,
+        z,
+        var,
+        noise[0],
+        segment,
+        turn_rad=turn,
+        turn_walk=noise[1],
+        variance_scale=noise[2],
+        outlier_span_rad=outlier_span_rad,
     )
     offset, delta = blocks.offset_rad.copy(), delta.copy()
     offset[nodes] = wrap_angle(x)
@@ -364,4 +377,4 @@ def _smoothed(t_s, blocks: Blocks, delta, walk_rad2ps, outlier_span_rad):
     for k in np.unique(segment):
         sel = (pose_segment == k) & (blocks.of_pose >= nodes[0])
         delta[sel] = wrap_angle(np.interp(t_s[sel], t_node[segment == k], x[segment == k]))
-    return offset, delta, (walk, scale), int(np.count_nonzero(~inlier))
+    return offset, delta, noise, int(np.count_nonzero(~inlier))

@@ -130,6 +130,7 @@ def _corrected(
     }
     if res.walk_rad2ps is not None:  # the smoothed correction: its random walk as a drift in a minute
         diagnostics["offset_walk_deg_per_min"] = float(np.degrees(np.sqrt(60.0 * res.walk_rad2ps)))
+        diagnostics["offset_turn_walk_pct"] = float(100.0 * np.sqrt(res.turn_walk))  # of the angle turned
         diagnostics["heading_sigma_scale"] = float(np.sqrt(res.variance_scale))
         diagnostics["n_blocks_outliers"] = res.n_blocks_outliers
     return MethodResult(name, res.trajectory, diagnostics)

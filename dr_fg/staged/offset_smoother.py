@@ -2,12 +2,15 @@
 
 The paper's correction turns each block by the mean offset of its own absolute headings, so every
 block's heading carries that block's noise in full, however little the relative trajectory drifted.
-Here the offset is a random walk, ``delta(t') - delta(t) ~ N(0, q (t' - t))``: ``q`` (rad^2/s) is the
-relative trajectory's heading drift, and each block's mean offset ``z_j`` measures it with variance
+Here the offset is a random walk whose increments have the variance
+``q (t' - t) + a (theta(t') - theta(t))^2``: ``q`` (rad^2/s) is the relative trajectory's heading drift
+in time and ``a`` its drift with the angle ``theta`` it turns (a yaw-rate scale error, a time offset
+between the relative and the absolute headings, or an antenna lever arm written wrong all move the
+offset in turns and leave it on straights). Each block's mean offset ``z_j`` measures it with variance
 ``c r_j``. A Kalman filter runs forward over the blocks and a Rauch-Tung-Striebel pass backward, so the
 smoothed offset of a block weighs its own headings against its neighbours' by how far the relative
-trajectory can have turned in between. ``q -> infinity`` gives back the paper's block means; ``q = 0``
-one weighted mean for the whole drive.
+trajectory can have turned in between. ``q -> infinity`` gives back the paper's block means; ``q = a =
+0`` one weighted mean for the whole drive.
 
 ``r_j`` is the variance of one of the block's headings, not of their mean: the headings of a block come
 from overlapping time-series windows and share most of their errors. ``c`` scales the headings' own
@@ -19,9 +22,10 @@ with probability ``OUTLIER_SHARE`` an offset is spread evenly over the gate's sp
 leaves out (and counts) a block that is likelier an outlier than not: 3.5 sigma off for a 0.3 deg sigma
 and the correction's 10 deg gate.
 
-``q`` and ``c`` are chosen by maximum likelihood of the filter's innovations over a grid
+``q``, ``a`` and ``c`` are chosen by maximum likelihood of the filter's innovations over a grid
 (:func:`fit_noise`), so a VO that drifts 0.05 deg per minute averages the headings over minutes and a
-dead reckoning that drifts 0.4 deg per minute over seconds. A restart (a time from which the relative
+dead reckoning that drifts 0.4 deg per minute over seconds, and one whose stamps run late follows the
+headings through the turns only. A restart (a time from which the relative
 heading no longer follows from before it, see the correction) makes the offset unknown again: each
 stretch between restarts is filtered and smoothed on its own.
 """
@@ -36,6 +40,10 @@ WALK_GRID_RAD2PS = np.logspace(-12.0, -2.0, 41)
 """The random-walk intensities q (rad^2/s) the likelihood chooses from: a drift of 0.0004 deg to 44 deg
 in a minute (the largest is the paper's blocks in effect)."""
 
+TURN_WALK_GRID = np.concatenate([[0.0], np.logspace(-6.0, -1.0, 11)])
+"""The turn terms a (rad^2 per rad^2 turned) the likelihood chooses from: none, or a drift of 0.1 % to
+32 % of the angle turned (sqrt(a))."""
+
 VARIANCE_SCALE_GRID = 2.0 ** np.arange(-2, 5)
 """The scales c of the headings' variances the likelihood chooses from: sigmas from half to four times
 those stated (a TC heading's sigma ran 1.7 times its error on the demo drive; a reflection's
@@ -48,9 +56,9 @@ DIFFUSE_RAD2 = 1.0
 """Variance of the zero-mean offset before a stretch's first measurement, rad^2: unknown."""
 
 
-def _filter(t_s, z_rad, var_rad2, segment, q, scale, outlier_span_rad):
-    """Forward filter for every (q, c) pair at once: (prior mean, prior var, posterior mean, posterior
-    var, inlier), each (n, m) for n measurements and m pairs, and the log-likelihood (m,)."""
+def _filter(t_s, z_rad, var_rad2, segment, turn_rad, q, a, scale, outlier_span_rad):
+    """Forward filter for every (q, a, c) at once: (prior mean, prior var, posterior mean, posterior
+    var, inlier), each (n, m) for n measurements and m triples, and the log-likelihood (m,)."""
     n, m = t_s.size, q.size
     x_pri, p_pri, x_post, p_post = (np.empty((n, m)) for _ in range(4))
     inlier = np.ones((n, m), dtype=bool)
@@ -60,7 +68,7 @@ def _filter(t_s, z_rad, var_rad2, segment, q, scale, outlier_span_rad):
         if not linked:
             x, p = np.zeros(m), np.full(m, DIFFUSE_RAD2)  # a stretch's start: the offset is unknown
         else:
-            p = p + q * (t_s[i] - t_s[i - 1])
+            p = p + q * (t_s[i] - t_s[i - 1]) + a * (turn_rad[i] - turn_rad[i - 1]) ** 2
         x_pri[i], p_pri[i] = x, p
         s = p + scale * var_rad2[i]
         nu = z_rad[i] - x
@@ -77,23 +85,25 @@ def _filter(t_s, z_rad, var_rad2, segment, q, scale, outlier_span_rad):
     return x_pri, p_pri, x_post, p_post, inlier, loglik
 
 
-def _check(t_s, z_rad, var_rad2, segment):
-    t, z, r = (np.asarray(a, dtype=float) for a in (t_s, z_rad, var_rad2))
+def _check(t_s, z_rad, var_rad2, segment, turn_rad):
+    t, z, r = (np.asarray(x, dtype=float) for x in (t_s, z_rad, var_rad2))
     seg = np.zeros(t.shape, dtype=int) if segment is None else np.asarray(segment)
-    if not (t.ndim == 1 and z.shape == t.shape and r.shape == t.shape and seg.shape == t.shape):
+    turn = np.zeros(t.shape) if turn_rad is None else np.asarray(turn_rad, dtype=float)
+    if not (t.ndim == 1 and all(x.shape == t.shape for x in (z, r, seg, turn))):
         raise DataError(
-            f"offset smoother: times {t.shape}, offsets {z.shape}, variances {r.shape} and segments "
-            f"{seg.shape} must be 1-D of one length"
+            f"offset smoother: times {t.shape}, offsets {z.shape}, variances {r.shape}, segments "
+            f"{seg.shape} and turned angles {turn.shape} must be 1-D of one length"
         )
-    bad = np.flatnonzero(~(np.isfinite(t) & np.isfinite(z) & np.isfinite(r) & (r > 0)))
+    bad = np.flatnonzero(~(np.isfinite(t) & np.isfinite(z) & np.isfinite(r) & (r > 0) & np.isfinite(turn)))
     if bad.size:
         raise DataError(
-            "offset smoother: a time, offset or variance is not finite (or the variance not positive)",
+            "offset smoother: a time, offset, variance or turned angle is not finite (or the variance not "
+            "positive)",
             epoch=int(bad[0]),
         )
     if np.any(np.diff(t) < 0) or np.any(np.diff(seg) < 0):
         raise DataError("offset smoother: times and segments must not decrease")
-    return t, z, r, seg
+    return t, z, r, seg, turn
 
 
 def smooth_offsets(
@@ -103,6 +113,8 @@ def smooth_offsets(
     q_rad2ps: float,
     segment=None,
     *,
+    turn_rad=None,
+    turn_walk: float = 0.0,
     variance_scale: float = 1.0,
     outlier_span_rad: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -115,6 +127,8 @@ def smooth_offsets(
     var_rad2 : (n,) their variances, rad^2, positive.
     q_rad2ps : random-walk intensity, rad^2/s, >= 0.
     segment : (n,) int, not decreasing: the stretch (restarts before it) of each measurement.
+    turn_rad : (n,) the relative trajectory's unwrapped yaw at the measurement times, rad (None: 0).
+    turn_walk : a, the random walk's variance per squared angle turned, >= 0.
     variance_scale : c, multiplying every variance.
     outlier_span_rad : the span (rad) over which an outlier spreads; None: no outliers (Gaussian).
 
@@ -122,17 +136,16 @@ def smooth_offsets(
     -------
     (n,) smoothed offsets, rad, and (n,) bool, False for a measurement left out as an outlier.
     """
-    t, z, r, seg = _check(t_s, z_rad, var_rad2, segment)
-    if not (np.isfinite(q_rad2ps) and q_rad2ps >= 0 and np.isfinite(variance_scale) and variance_scale > 0):
+    t, z, r, seg, turn = _check(t_s, z_rad, var_rad2, segment, turn_rad)
+    if not (min(q_rad2ps, turn_walk) >= 0 and np.isfinite(q_rad2ps + turn_walk) and variance_scale > 0):
         raise DataError(
-            f"offset smoother: need a random-walk intensity >= 0 and a variance scale > 0, got "
-            f"{q_rad2ps!r} and {variance_scale!r}"
+            f"offset smoother: need a random-walk intensity and turn term >= 0 and a variance scale > 0, "
+            f"got {q_rad2ps!r}, {turn_walk!r} and {variance_scale!r}"
         )
     if t.size == 0:
         return np.zeros(0), np.zeros(0, dtype=bool)
-    x_pri, p_pri, x_post, p_post, inlier, _ = _filter(
-        t, z, r, seg, np.array([float(q_rad2ps)]), np.array([float(variance_scale)]), outlier_span_rad
-    )
+    one = (np.array([float(v)]) for v in (q_rad2ps, turn_walk, variance_scale))
+    x_pri, p_pri, x_post, p_post, inlier, _ = _filter(t, z, r, seg, turn, *one, outlier_span_rad)
     x = x_post[:, 0].copy()
     for i in range(t.size - 2, -1, -1):
         if seg[i + 1] == seg[i]:
@@ -147,17 +160,21 @@ def fit_noise(
     var_rad2,
     segment=None,
     *,
+    turn_rad=None,
     outlier_span_rad: float | None = None,
     walk_grid_rad2ps=WALK_GRID_RAD2PS,
+    turn_walk_grid=TURN_WALK_GRID,
     variance_scale_grid=VARIANCE_SCALE_GRID,
-) -> tuple[float, float]:
-    """The (q, c) of the grids under which the measured offsets are most likely (the forward filter's
-    innovations; arguments as :func:`smooth_offsets`). With fewer than three measurements that share
-    a stretch with the one before them: the largest q (the paper's block means) and c = 1."""
-    t, z, r, seg = _check(t_s, z_rad, var_rad2, segment)
-    q_grid, c_grid = (np.asarray(g, dtype=float).ravel() for g in (walk_grid_rad2ps, variance_scale_grid))
+) -> tuple[float, float, float]:
+    """The (q, a, c) of the grids under which the measured offsets are most likely (the forward
+    filter's innovations; arguments as :func:`smooth_offsets`). With fewer than three measurements that
+    share a stretch with the one before them: the largest q (the paper's block means), a = 0, c = 1."""
+    t, z, r, seg, turn = _check(t_s, z_rad, var_rad2, segment, turn_rad)
+    grids = [
+        np.asarray(g, dtype=float).ravel() for g in (walk_grid_rad2ps, turn_walk_grid, variance_scale_grid)
+    ]
     if np.count_nonzero(np.diff(seg) == 0) < 3:
-        return float(q_grid.max()), 1.0
-    q, c = (a.ravel() for a in np.meshgrid(q_grid, c_grid))
-    best = int(np.argmax(_filter(t, z, r, seg, q, c, outlier_span_rad)[5]))
-    return float(q[best]), float(c[best])
+        return float(grids[0].max()), 0.0, 1.0
+    q, a, c = (g.ravel() for g in np.meshgrid(*grids, indexing="ij"))
+    best = int(np.argmax(_filter(t, z, r, seg, turn, q, a, c, outlier_span_rad)[5]))
+    return float(q[best]), float(a[best]), float(c[best])
