@@ -23,11 +23,11 @@ leaves out (and counts) a block that is likelier an outlier than not: 3.5 sigma 
 and the correction's 10 deg gate.
 
 ``q``, ``a`` and ``c`` are chosen by maximum likelihood of the filter's innovations over a grid
-(:func:`fit_noise`), so a VO that drifts 0.05 deg per minute averages the headings over minutes and a
-dead reckoning that drifts 0.4 deg per minute over seconds, and one whose stamps run late follows the
-headings through the turns only. A restart (a time from which the relative
-heading no longer follows from before it, see the correction) makes the offset unknown again: each
-stretch between restarts is filtered and smoothed on its own.
+(:func:`fit_noise`): a VO that drifts 0.05 deg per minute averages the headings over minutes, a dead
+reckoning that drifts 0.4 deg per minute over seconds, and one whose stamps run late follows them in
+the turns and averages them on the straights. A restart (a time from which the relative heading no
+longer follows from before it, see the correction) makes the offset unknown again: each stretch
+between restarts is filtered and smoothed on its own.
 """
 
 from __future__ import annotations
