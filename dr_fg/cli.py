@@ -107,9 +107,13 @@ def _timing_text(timing, can) -> str:
         f"({timing.turn_offset_s.size} turns, {verdict})"
     )
     if timing.significant():
-        lever = timing.lever_x_equivalent_m(can.t_s, can.wheel_speed_mps)
-        text += f"; or the antenna about {lever:+.2f} m further ahead than the lever arm says"
+        text += f"; or {_lever_text(timing.lever_x_equivalent_m(can.t_s, can.wheel_speed_mps))}"
     return text
+
+
+def _lever_text(lever_x_m: float) -> str:
+    """The antenna lever-arm error that looks like a CAN time offset in the turns."""
+    return f"the antenna about {lever_x_m:+.2f} m further ahead than dataset.toml's lever arm says"
 
 
 @app.command("gnss-velocity")
@@ -317,8 +321,8 @@ def _timing_notes(metrics: dict) -> list[str]:
             f"note: the CAN stamps run {1e3 * timing['estimated_offset_s']:+.0f} +- "
             f"{1e3 * timing['estimated_sigma_s']:.0f} ms late against the Doppler headings in "
             f"{len(timing['turns'])} turns; correct can.csv's times, or set can_time_offset = 'estimate' "
-            "(or the offset in s) in a --config file. The same would come from an antenna about "
-            f"{timing['lever_x_equivalent_m']:+.2f} m further ahead than dataset.toml's lever arm says"
+            f"(or the offset in s) in a --config file. The same would come from "
+            f"{_lever_text(timing['lever_x_equivalent_m'])}"
         ]
     return []
 

@@ -219,4 +219,6 @@ def test_an_antenna_lever_arm_written_wrong_looks_like_late_can_and_is_named(tmp
     assert 0.75 < timing["lever_x_equivalent_m"] < 1.1
     info = CliRunner().invoke(app, ["info", str(path), "--no-verify-images"])
     assert info.exit_code == 0
-    assert re.search(r"or the antenna about \+0\.\d\d m further ahead than the lever arm says", info.output)
+    assert re.search(
+        r"or the antenna about \+0\.\d\d m further ahead than dataset.toml's lever arm says", info.output
+    )

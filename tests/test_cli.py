@@ -302,7 +302,7 @@ def test_the_table_notes_a_calibration_locked_out_by_its_history(capsys, late, n
             },
             "note: the CAN stamps run +49 +- 1 ms late against the Doppler headings in 3 turns; correct "
             "can.csv's times, or set can_time_offset = 'estimate' (or the offset in s) in a --config file. "
-            "The same would come from an antenna about +0.41 m further ahead than dataset.toml's lever "
+            "The same would come from the antenna about +0.41 m further ahead than dataset.toml's lever "
             "arm says",
         ),
         ({"applied_offset_s": 0.0493, "significant": True}, "note: the CAN stamps were moved -49 ms"),

@@ -162,8 +162,7 @@ def fit_wheel_scale(
     scale, sigma, n, kept = _online_scale(
         w, ref, scr.accepted, cfg.innovation_min_samples, cfg.max_innovation_mps
     )
-    dropped = int((scr.accepted & ~kept).sum())
-    scr = replace(scr, accepted=kept, n_rejected_innovation=scr.n_rejected_innovation + dropped)
+    scr = replace(scr, accepted=kept)  # what the history check dropped counts as turned away
     res = (ref - scale[-1] * w)[kept]
     return WheelScaleFit(
         scale=float(scale[-1]),

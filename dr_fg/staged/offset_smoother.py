@@ -56,12 +56,15 @@ DIFFUSE_RAD2 = 1.0
 """Variance of the zero-mean offset before a stretch's first measurement, rad^2: unknown."""
 
 
-def _filter(t_s, z_rad, var_rad2, segment, turn_rad, q, a, scale, outlier_span_rad):
+def _filter(t_s, z_rad, var_rad2, segment, turn_rad, q, a, scale, outlier_span_rad, history=True):
     """Forward filter for every (q, a, c) at once: (prior mean, prior var, posterior mean, posterior
-    var, inlier), each (n, m) for n measurements and m triples, and the log-likelihood (m,)."""
+    var, inlier), each (n, m) for n measurements and m triples, and the log-likelihood (m,). Without
+    ``history`` the five are not kept (one row each): the likelihood search over thousands of triples
+    needs none of them."""
     n, m = t_s.size, q.size
-    x_pri, p_pri, x_post, p_post = (np.empty((n, m)) for _ in range(4))
-    inlier = np.ones((n, m), dtype=bool)
+    rows = n if history else 1
+    x_pri, p_pri, x_post, p_post = (np.empty((rows, m)) for _ in range(4))
+    inlier = np.ones((rows, m), dtype=bool)
     x, p, loglik = np.zeros(m), np.full(m, DIFFUSE_RAD2), np.zeros(m)
     for i in range(n):
         linked = i > 0 and segment[i] == segment[i - 1]
@@ -69,19 +72,20 @@ def _filter(t_s, z_rad, var_rad2, segment, turn_rad, q, a, scale, outlier_span_r
             x, p = np.zeros(m), np.full(m, DIFFUSE_RAD2)  # a stretch's start: the offset is unknown
         else:
             p = p + q * (t_s[i] - t_s[i - 1]) + a * (turn_rad[i] - turn_rad[i - 1]) ** 2
-        x_pri[i], p_pri[i] = x, p
+        r = i if history else 0
+        x_pri[r], p_pri[r], inlier[r] = x, p, True
         s = p + scale * var_rad2[i]
         nu = z_rad[i] - x
         density = np.exp(-0.5 * nu * nu / s) / np.sqrt(2.0 * np.pi * s)
         if outlier_span_rad is not None and linked:  # a stretch's first measurement initialises it
             spread = OUTLIER_SHARE / outlier_span_rad
-            inlier[i] = (1.0 - OUTLIER_SHARE) * density >= spread
+            inlier[r] = (1.0 - OUTLIER_SHARE) * density >= spread
             loglik += np.log((1.0 - OUTLIER_SHARE) * density + spread)
         elif linked:
             loglik += np.log(density)
-        k = np.where(inlier[i], p / s, 0.0)
+        k = np.where(inlier[r], p / s, 0.0)
         x, p = x + k * nu, (1.0 - k) * p
-        x_post[i], p_post[i] = x, p
+        x_post[r], p_post[r] = x, p
     return x_pri, p_pri, x_post, p_post, inlier, loglik
 
 
@@ -176,5 +180,5 @@ def fit_noise(
     if np.count_nonzero(np.diff(seg) == 0) < 3:
         return float(grids[0].max()), 0.0, 1.0
     q, a, c = (g.ravel() for g in np.meshgrid(*grids, indexing="ij"))
-    best = int(np.argmax(_filter(t, z, r, seg, turn, q, a, c, outlier_span_rad)[5]))
+    best = int(np.argmax(_filter(t, z, r, seg, turn, q, a, c, outlier_span_rad, history=False)[5]))
     return float(q[best]), float(a[best]), float(c[best])

@@ -37,12 +37,16 @@ class Screening:
     n_rejected_invalid: int
     n_rejected_low_speed: int
     n_rejected_variation: int
-    n_rejected_innovation: int
     candidates: np.ndarray  # (R,) bool: passed the first three tests (the innovation test's input)
 
     @property
     def n_used(self) -> int:
         return int(self.accepted.sum())
+
+    @property
+    def n_rejected_innovation(self) -> int:
+        """Candidates that the innovation test (or a fit's later check of its history) turned away."""
+        return int(np.count_nonzero(self.candidates & ~self.accepted))
 
     @property
     def n_rejected(self) -> int:
@@ -183,6 +187,5 @@ def gate_innovations(masks, innovation, threshold: float, passes: int) -> Screen
         n_rejected_invalid=int(invalid.sum()),
         n_rejected_low_speed=int(low.sum()),
         n_rejected_variation=int(varies.sum()),
-        n_rejected_innovation=int((candidates & ~accepted).sum()),
         candidates=candidates,
     )
