@@ -246,6 +246,14 @@ class SlidingWindowBundle:
         """Landmarks currently held (triangulated and still observed in the window)."""
         return len(self._landmarks)
 
+    def landmarks(self) -> tuple[np.ndarray, np.ndarray]:
+        """The landmarks currently held: track ids (N,) in increasing order and positions ``p_world_m``
+        (N, 3) in the VO's world frame, m."""
+        ids = np.array(sorted(self._landmarks), dtype=np.int64)
+        if ids.size == 0:
+            return ids, np.zeros((0, 3))
+        return ids, np.stack([self._landmarks[i] for i in ids.tolist()])
+
     # ----------------------------------------------------------- initialisation
 
     def _T_camera_world(self, T_world_body: np.ndarray) -> np.ndarray:
