@@ -480,6 +480,14 @@ class Pipeline:
         from dr_fg.io import load_drive, make_run_dir
 
         drive = self._timed("load", lambda: load_drive(self.drive_path))
+        ctx, results, metrics = self.estimate(drive)
+        out_dir = make_run_dir(out_root)
+        self._write(out_dir, ctx, results, metrics)
+        return RunOutput(out_dir, results, metrics, dict(self.timings_s))
+
+    def estimate(self, drive: Drive) -> tuple[RunContext, dict[str, staged.MethodResult], dict]:
+        """GNSS products, CAN checks, the configured methods and their evaluation on a loaded drive, with
+        no file I/O: the run's context, each method's result and the metrics ``metrics.json`` holds."""
         gnss = self._timed(
             "gnss",
             lambda: gnss_products(
@@ -495,9 +503,7 @@ class Pipeline:
         metrics["can_timing"] = can_timing_metrics(timing, applied, logged_can)
         metrics["can_gaps"] = can_gap_metrics(drive)
         metrics["can_units"] = can_units_metrics(units)
-        out_dir = make_run_dir(out_root)
-        self._write(out_dir, ctx, results, metrics)
-        return RunOutput(out_dir, results, metrics, dict(self.timings_s))
+        return ctx, results, metrics
 
     def _timed(self, name: str, fn):
         t0 = time.perf_counter()
