@@ -15,10 +15,12 @@ The default drive is the demo drive (``dr-fg demo``'s, generated into the cache 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import numpy as np
 
+from dr_fg.errors import DrFgError
 from dr_fg.io import load_drive
 from dr_fg.pipeline import Pipeline, RunConfig
 from dr_fg.sim import demo_drive
@@ -28,9 +30,11 @@ DEFAULT_METHODS = "vo,vo+gps,imu+gps-tc,vo+gps-tc"
 
 
 def figures(pipeline: Pipeline, drive) -> dict[str, tuple[float, float]]:
-    """Method -> (error per 100 m, heading RMS in deg) on ``drive``."""
+    """Method -> (error per 100 m, heading RMS in deg) on ``drive``; NaN where it could not be scored."""
     _, _, metrics = pipeline.estimate(drive)
-    return {m: (v["error_per_100m_m"], v["heading_rms_deg"]) for m, v in metrics["methods"].items()}
+    nan = float("nan")
+    methods = metrics["methods"]
+    return {m: (v.get("error_per_100m_m", nan), v.get("heading_rms_deg", nan)) for m, v in methods.items()}
 
 
 def spread_table(plain: dict, runs: list[dict]) -> list[str]:
@@ -49,12 +53,21 @@ def spread_table(plain: dict, runs: list[dict]) -> list[str]:
 
 
 def main() -> None:
+    try:
+        spread()
+    except DrFgError as err:  # bad drive or settings: one line, as the CLI does
+        sys.exit(f"error: {err}")
+
+
+def spread() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--drive", help="drive folder (default: the demo drive)")
     ap.add_argument("--runs", type=int, default=8, help="nudged runs (seeds 1..runs)")
     ap.add_argument("--pixels", type=int, default=2, help="pixels nudged per frame")
     ap.add_argument("--methods", default=DEFAULT_METHODS, help="comma-separated methods")
     args = ap.parse_args()
+    if args.runs < 1 or args.pixels < 1:
+        ap.error(f"--runs and --pixels must be at least 1, got {args.runs} and {args.pixels}")
 
     path = args.drive or demo_drive()
     drive = load_drive(path)

@@ -344,7 +344,7 @@ def source_fingerprint() -> str:
     """Hash of the simulator's code and packaged data, and of the OpenCV and numpy versions: a cached
     drive is reused only while they match. The versions count because the frames depend on them: the
     demo drive rendered with opencv-python-headless 5.0.0.93 and 5.1.0.95 differs in 728 of 1,222
-    frames (one grey level, a few pixels each), enough to move its `vo` from 0.062 to 0.107 m per 100 m."""
+    frames (one grey level, a few pixels each), enough to move its ``vo`` from 0.062 to 0.107 m per 100 m."""
     h = hashlib.sha256()
     h.update(f"opencv {cv2.__version__} numpy {np.__version__}".encode())
     pkg = resources.files("dr_fg")
