@@ -36,7 +36,8 @@ T_BODY_CAMERA = np.eye(4)
 T_BODY_CAMERA[:3, :3] = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 # The pair's flow is 41-91 px (at the 640 px tracking width 35-79 px): beyond what three pyramid levels
 # reach (tracked: 26 % of the corners with 70-90 px of flow, 75-89 % with four levels). Consecutive
-# frames of a drive move far less; a wide-baseline pair needs the fourth level.
+# frames of a drive move less (the demo drive's tracked points: 99 % under 32 px); a wide-baseline pair
+# needs the fourth level.
 FRONT_END = FrontEndConfig(klt_levels=4)
 
 
