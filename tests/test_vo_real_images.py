@@ -34,8 +34,8 @@ SHIFT_PX = 31  # whole columns the right image is moved left by
 # Camera looking out of the car's left side: camera x = body forward, camera y = body down, z = body left.
 T_BODY_CAMERA = np.eye(4)
 T_BODY_CAMERA[:3, :3] = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-# The pair's flow is 41-91 px (at the 640 px tracking width 35-79 px): beyond what three pyramid levels
-# reach (tracked: 26 % of the corners with 70-90 px of flow, 75-89 % with four levels). Consecutive
+# The pair's flow is 38-91 px (at the 640 px tracking width 33-79 px): beyond what three pyramid levels
+# reach (tracked: 26-28 % of the corners with 70-90 px of flow, 75-89 % with four levels). Consecutive
 # frames of a drive move less (the demo drive's tracked points: 99 % under 32 px); a wide-baseline pair
 # needs the fourth level.
 FRONT_END = FrontEndConfig(klt_levels=4)
@@ -70,11 +70,11 @@ def true_disparity_px(disparity_px: np.ndarray, px: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(d), d, np.nan)
 
 
-def tracked(pair, config: FrontEndConfig = FRONT_END):
+def tracked(pair):
     """Left frame, right frame tracks, and for each right track seen in the left one: its left pixel,
     right pixel and inlier flag."""
     left, right, _, calibration = pair
-    fe = FrontEnd(calibration, config)
+    fe = FrontEnd(calibration, FRONT_END)
     a = fe.process(0.0, left)
     b = fe.process(1.0, right)
     row = {i: k for k, i in enumerate(a.ids.tolist())}
@@ -83,10 +83,16 @@ def tracked(pair, config: FrontEndConfig = FRONT_END):
     return a, b, pa, b.px[both], b.inlier[both]
 
 
-def test_front_end_tracks_real_corners_to_their_true_match(pair):
+@pytest.fixture(scope="module")
+def plain_tracks(pair):
+    """:func:`tracked` on the pair as it is (shared: the front end is deterministic)."""
+    return tracked(pair)
+
+
+def test_front_end_tracks_real_corners_to_their_true_match(pair, plain_tracks):
     """Shi-Tomasi + KLT (forward-backward checked) + essential-matrix RANSAC on two real photographs: the
     accepted tracks land on the ground-truth match. Measured: median 0.28 px, 90 % within 0.98 px."""
-    a, b, pa, pb, inlier = tracked(pair)
+    a, b, pa, pb, inlier = plain_tracks
     assert a.status == "started" and a.ids.size >= 300  # corners found on real texture
     assert b.status == "ok"
     assert inlier.sum() >= 0.6 * a.ids.size  # 233 of 357
@@ -94,25 +100,25 @@ def test_front_end_tracks_real_corners_to_their_true_match(pair):
     expected = np.column_stack([pa[:, 0] - d - SHIFT_PX, pa[:, 1]])
     err = np.linalg.norm(pb - expected, axis=1)
     has_truth = np.isfinite(err)
-    assert (has_truth & inlier).sum() >= 120  # 146
+    assert (has_truth & inlier).sum() >= 120  # 152
     e = err[has_truth & inlier]
     assert np.median(e) < 0.4
     assert np.percentile(e, 90) < 1.5
 
 
-def test_front_end_epipolar_check_on_real_images(pair):
+def test_front_end_epipolar_check_on_real_images(plain_tracks):
     """On a rectified pair the epipolar lines are the image rows, so the RANSAC check can only see a
     track's vertical error: the accepted tracks keep to their row, and the tracks it drops are those KLT
     placed off it. Measured: kept 233, off their row by 0.14 px (median), 1.27 px (99 %); dropped 13, by
     1.57 px (median, 0.93-12.1)."""
-    _, _, pa, pb, inlier = tracked(pair)
+    _, _, pa, pb, inlier = plain_tracks
     dy = np.abs(pb[:, 1] - pa[:, 1])
     assert np.percentile(dy[inlier], 99) < 1.5
     assert (~inlier).sum() >= 5
     assert np.median(dy[~inlier]) > 5.0 * np.median(dy[inlier])
 
 
-def test_bundle_on_real_pair_recovers_pose_and_depth(pair):
+def test_bundle_on_real_pair_recovers_pose_and_depth(pair, plain_tracks):
     """Two keyframes 0.193 m apart: the essential matrix, scaled by the 'wheel distance', starts the second
     pose and the bundle adjustment refines it with the landmarks. Against the truth (identity rotation,
     0.193 m along body x) and the ground-truth depth ``Z = f B / (d + 31.086)``.
@@ -121,7 +127,7 @@ def test_bundle_on_real_pair_recovers_pose_and_depth(pair):
     landmark depth 10 % long (median). A pair this narrow (41 deg field of view, 0.19 m baseline for 3-10 m
     of depth) only weakly separates a turn about the camera's y axis from a change of depth: a yaw e adds
     e / B to every inverse depth, and 0.33 deg (0.0058 rad) is 0.030 / m against 0.1-0.3 / m."""
-    a, b, *_ = tracked(pair)
+    a, b, *_ = plain_tracks
     disparity_px, calibration = pair[2], pair[3]
     bundle = SlidingWindowBundle(calibration.K, T_BODY_CAMERA, np.eye(4), BundleConfig())
     assert bundle.add_keyframe(0, a.ids, a.px_undistorted, 0.0) == "first"
@@ -141,7 +147,7 @@ def test_bundle_on_real_pair_recovers_pose_and_depth(pair):
     z_m = (p_world_m - T_BODY_CAMERA[:3, 3]) @ T_BODY_CAMERA[:3, 2]  # along the first camera's optical axis
     rel = z_m / z_true_m - 1.0
     rel = rel[np.isfinite(rel)]
-    assert rel.size >= 100
+    assert rel.size >= 100  # 152
     assert np.median(np.abs(rel)) < 0.15
 
 
