@@ -102,8 +102,9 @@ def _rotate(p, theta):
 
 def loop_states_and_velocity(obs, eph, rx, config: DopplerVelocityConfig):
     """Per-epoch, per-satellite baseline: returns (v_ecef (E,3), drift (E,), number of sat states)."""
-    rows = {int(p): [i for i in range(eph.n_records) if eph.prn[i] == p and eph.health[i] == 0]
-            for p in obs.prn}
+    rows = {
+        int(p): [i for i in range(eph.n_records) if eph.prn[i] == p and eph.health[i] == 0] for p in obs.prn
+    }
     lat, lon, _ = pymap3d.ecef2geodetic(*rx, deg=False)
     east = (-math.sin(lon), math.cos(lon), 0.0)
     north = (-math.sin(lat) * math.cos(lon), -math.sin(lat) * math.sin(lon), math.cos(lat))
@@ -134,9 +135,14 @@ def loop_states_and_velocity(obs, eph, rx, config: DopplerVelocityConfig):
                 continue
             rho = math.dist(pos, rx)
             los = [(pos[k] - rx[k]) / rho for k in range(3)]
-            el = math.asin(sum(los[k] * up[k] for k in range(3)) / math.hypot(
-                sum(los[k] * east[k] for k in range(3)), sum(los[k] * north[k] for k in range(3)),
-                sum(los[k] * up[k] for k in range(3))))
+            el = math.asin(
+                sum(los[k] * up[k] for k in range(3))
+                / math.hypot(
+                    sum(los[k] * east[k] for k in range(3)),
+                    sum(los[k] * north[k] for k in range(3)),
+                    sum(los[k] * up[k] for k in range(3)),
+                )
+            )
             if el < mask:
                 continue
             prr = -GPS_L1_WAVELENGTH_M * dop
@@ -192,25 +198,32 @@ def bench_core(repeats: int) -> None:
     eph = read_nav(NAV_FILE)
     rx = obs.approx_position_ecef_m
     config = DopplerVelocityConfig()
-    t_loop, (v_loop, d_loop, n_loop) = _timed(lambda: loop_states_and_velocity(obs, eph, rx, config),
-                                              max(1, repeats // 10))
+    t_loop, (v_loop, d_loop, n_loop) = _timed(
+        lambda: loop_states_and_velocity(obs, eph, rx, config), max(1, repeats // 10)
+    )
     t_vec, (v_vec, d_vec, n_vec) = _timed(lambda: vector_states_and_velocity(obs, eph, rx, config), repeats)
     assert n_loop == n_vec, (n_loop, n_vec)
     np.testing.assert_allclose(v_vec, v_loop, rtol=0, atol=1e-9)
     np.testing.assert_allclose(d_vec, d_loop, rtol=0, atol=1e-9)
     k = 50
     big = _tile(obs, k)
-    t_big, (_, _, n_big) = _timed(lambda: vector_states_and_velocity(big, eph, rx, config),
-                                  max(3, repeats // 10))
-    print(f"ESBC00DNK hour: {obs.n_epochs} epochs x {obs.prn.size} GPS columns, {n_vec} satellite states "
-          "(states at reception + Doppler velocity with exclusion)")
+    t_big, (_, _, n_big) = _timed(
+        lambda: vector_states_and_velocity(big, eph, rx, config), max(3, repeats // 10)
+    )
+    print(
+        f"ESBC00DNK hour: {obs.n_epochs} epochs x {obs.prn.size} GPS columns, {n_vec} satellite states "
+        "(states at reception + Doppler velocity with exclusion)"
+    )
     print(f"  scalar loop baseline : {t_loop * 1e3:9.2f} ms/hour  {n_loop / t_loop:12,.0f} sat-states/s")
-    print(f"  vectorised (1 hour)  : {t_vec * 1e3:9.2f} ms/hour  {n_vec / t_vec:12,.0f} sat-states/s"
-          f"  speed-up {t_loop / t_vec:6.1f}x")
-    print(f"  vectorised ({k} hours): {t_big * 1e3:9.2f} ms/batch {n_big / t_big:12,.0f} sat-states/s"
-          f"  speed-up {(n_big / t_big) / (n_loop / t_loop):6.1f}x")
-    print("  results agree: |v_vec - v_loop| max "
-          f"{np.nanmax(np.abs(v_vec - v_loop)):.1e} m/s")
+    print(
+        f"  vectorised (1 hour)  : {t_vec * 1e3:9.2f} ms/hour  {n_vec / t_vec:12,.0f} sat-states/s"
+        f"  speed-up {t_loop / t_vec:6.1f}x"
+    )
+    print(
+        f"  vectorised ({k} hours): {t_big * 1e3:9.2f} ms/batch {n_big / t_big:12,.0f} sat-states/s"
+        f"  speed-up {(n_big / t_big) / (n_loop / t_loop):6.1f}x"
+    )
+    print(f"  results agree: |v_vec - v_loop| max {np.nanmax(np.abs(v_vec - v_loop)):.1e} m/s")
 
 
 def _synthetic_20hz(n_epochs: int, n_sats: int, seed: int) -> GnssObservations:
@@ -250,8 +263,12 @@ def bench_load(full_georinex: bool) -> None:
         sub = path if full_georinex else Path(tmp) / "obs_20hz_subset.rnx"
         if not full_georinex:
             head = dataclasses.replace(
-                obs, t_gps_s=obs.t_gps_s[:n_sub], pseudorange_m=obs.pseudorange_m[:n_sub],
-                doppler_hz=obs.doppler_hz[:n_sub], cn0_dbhz=obs.cn0_dbhz[:n_sub])
+                obs,
+                t_gps_s=obs.t_gps_s[:n_sub],
+                pseudorange_m=obs.pseudorange_m[:n_sub],
+                doppler_hz=obs.doppler_hz[:n_sub],
+                cn0_dbhz=obs.cn0_dbhz[:n_sub],
+            )
             write_obs(sub, head, marker_name="SIM", moving=True)
         t0 = time.perf_counter()
         with warnings.catch_warnings():
@@ -260,16 +277,19 @@ def bench_load(full_georinex: bool) -> None:
         t_geo = time.perf_counter() - t0
         np.testing.assert_allclose(ds["D1C"].values, first.doppler_hz[:n_sub], rtol=0, atol=0)
         size_mb = path.stat().st_size / 1e6
-        print(f"10 min at 20 Hz: {obs.n_epochs} epochs x {obs.prn.size} satellites, "
-              f"{size_mb:.1f} MB RINEX 3.04")
+        print(
+            f"10 min at 20 Hz: {obs.n_epochs} epochs x {obs.prn.size} satellites, {size_mb:.1f} MB RINEX 3.04"
+        )
         print(f"  write (rinex_write.write_obs)      : {t_write:7.3f} s")
         print(f"  first load (fast reader + store)   : {t_first:7.3f} s")
         print(f"  cached load (hash + npz)           : {t_cached:7.3f} s")
         print(f"  fast reader, no cache              : {t_fast:7.3f} s")
         scale = 12_000 / n_sub
         what = "whole file" if full_georinex else f"{n_sub} epochs, x{scale:.0f} extrapolated"
-        print(f"  georinex ({what}) : {t_geo * scale:7.3f} s  ({t_geo / n_sub * 1e3:.2f} ms/epoch; "
-              f"fast reader {t_geo * scale / t_fast:.0f}x faster, cache {t_geo * scale / t_cached:.0f}x)")
+        print(
+            f"  georinex ({what}) : {t_geo * scale:7.3f} s  ({t_geo / n_sub * 1e3:.2f} ms/epoch; "
+            f"fast reader {t_geo * scale / t_fast:.0f}x faster, cache {t_geo * scale / t_cached:.0f}x)"
+        )
 
 
 def main() -> None:

@@ -22,8 +22,12 @@ from dr_fg.frames import rot_zyx
 from dr_fg.sim.render import Renderer
 from dr_fg.sim.world import Road, World, lay_buildings_along, resample_road
 
-CANYON = dict(height_range_m=(20.0, 150.0), block_length_range_m=(20.0, 60.0), depth_range_m=(15.0, 30.0),
-              gap_range_m=(5.0, 15.0))
+CANYON = dict(
+    height_range_m=(20.0, 150.0),
+    block_length_range_m=(20.0, 60.0),
+    depth_range_m=(15.0, 30.0),
+    gap_range_m=(5.0, 15.0),
+)
 # Camera in the body frame (x forward, y left, z up): looking forward, 1.3 m up.
 R_BODY_CAMERA = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
@@ -73,8 +77,10 @@ def bench_resolution(world: World, width: int, height: int, n_frames: int) -> No
     Hw = np.array([[1.0, 0.02, 3.0], [0.01, 1.0, -2.0], [1e-5, 2e-5, 1.0]])
     t_warp = median_ms(lambda i: cv2.warpPerspective(frame, Hw, (width, height)), n_frames)
     t_blur = median_ms(lambda i: cv2.GaussianBlur(frame, (5, 5), 1.0), n_frames)
-    print(f"{width}x{height}: renderer set-up {1e3 * t_init:.0f} ms; render median {t_render:.2f} ms/frame "
-          f"over {n_frames} frames")
+    print(
+        f"{width}x{height}: renderer set-up {1e3 * t_init:.0f} ms; render median {t_render:.2f} ms/frame "
+        f"over {n_frames} frames"
+    )
     print(f"  baseline full-frame warpPerspective {t_warp:.3f} ms -> ratio {t_render / t_warp:.1f}")
     print(f"  baseline GaussianBlur 5x5           {t_blur:.3f} ms -> ratio {t_render / t_blur:.1f}")
 
@@ -94,9 +100,11 @@ def bench_drive(world: World) -> None:
     frame = r.render(R[0], p[0], 0)
     t_base = median_ms(lambda i: cv2.GaussianBlur(frame, (5, 5), 1.0), 200) * len(p) / 1e3
     total = time.perf_counter() - t0
-    print(f"500 m drive, {len(p)} frames at 640x480, all textures built on the way: {total:.1f} s "
-          f"(median {np.median(dt):.1f} ms, 95th percentile {np.percentile(dt, 95):.1f} ms, "
-          f"max {dt.max():.0f} ms)")
+    print(
+        f"500 m drive, {len(p)} frames at 640x480, all textures built on the way: {total:.1f} s "
+        f"(median {np.median(dt):.1f} ms, 95th percentile {np.percentile(dt, 95):.1f} ms, "
+        f"max {dt.max():.0f} ms)"
+    )
     print(f"  baseline {len(p)} x GaussianBlur 5x5 {t_base:.2f} s -> ratio {total / t_base:.0f}")
 
 
@@ -112,8 +120,10 @@ def bench_layout() -> None:
     cKDTree(r.p_enu_m).query(r.p_enu_m + 5.0)
     t_base = time.perf_counter() - t0
     print(f"layout of {len(b)} buildings along a 6 km route: {1e3 * t_layout:.0f} ms")
-    print(f"  baseline resample + KD-tree build and query of its 0.5 m samples {1e3 * t_base:.1f} ms "
-          f"-> ratio {t_layout / t_base:.1f}")
+    print(
+        f"  baseline resample + KD-tree build and query of its 0.5 m samples {1e3 * t_base:.1f} ms "
+        f"-> ratio {t_layout / t_base:.1f}"
+    )
 
 
 def main() -> None:

@@ -62,8 +62,10 @@ def main() -> None:
         sizes = [(0.5, "640x480")] + ([] if args.skip_full_res else [(1.0, "1280x960")])
         for scale, label in sizes:
             elapsed, n = _timed_drive(root, label, seed=args.seed, camera_scale=scale)
-            print(f"drive with {label} camera ({n} frames, 2 processes): {elapsed:7.2f} s  "
-                  f"ratio to baseline {elapsed / base:6.1f}")
+            print(
+                f"drive with {label} camera ({n} frames, 2 processes): {elapsed:7.2f} s  "
+                f"ratio to baseline {elapsed / base:6.1f}"
+            )
         for scale, label in sizes:
             per = _render_per_frame(args.seed, scale)
             print(f"render {label}, 1 process: {1e3 * per:7.1f} ms/frame (mean of {_RENDER_SAMPLE} frames)")

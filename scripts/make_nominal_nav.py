@@ -24,8 +24,10 @@ def main() -> None:
     args = parser.parse_args()
     eph = nominal_day_ephemerides(*NOMINAL_DAY)
     write_nav(args.out, eph)
-    print(f"wrote {eph.n_records} records ({len(set(eph.prn.tolist()))} satellites, "
-          f"{NOMINAL_DAY[0]:04d}-{NOMINAL_DAY[1]:02d}-{NOMINAL_DAY[2]:02d}) to {args.out}")
+    print(
+        f"wrote {eph.n_records} records ({len(set(eph.prn.tolist()))} satellites, "
+        f"{NOMINAL_DAY[0]:04d}-{NOMINAL_DAY[1]:02d}-{NOMINAL_DAY[2]:02d}) to {args.out}"
+    )
 
 
 if __name__ == "__main__":
