@@ -177,3 +177,23 @@ def test_a_bad_first_reference_does_not_set_the_start_calibration():
     assert start == pytest.approx(0.97, abs=1e-12)
     prior = _start_value(RunConfig(calibration_start="prior"), fit.scale_online, fit.n_used_online, 10, 1.0)
     assert prior == 1.0
+
+
+def test_a_walking_gyro_bias_reaches_the_calibration(open_sky, open_sky_run, tmp_path):
+    """``[gyro_bias] bias_walk_radps`` reaches the calibration: its online bias, written with the run,
+    is the filter's (not the paper's fit) and tracks the simulated bias (truth/sensors.npz) as closely
+    over this 300 m drive (measured 0.0079 deg/s RMS either way; long drives are where it gains, README)."""
+    walk = RunConfig.model_validate({"methods": ["imu+gps-tc"], "gyro_bias": {"bias_walk_radps": 1.75e-5}})
+    runs = {"walk": Pipeline(open_sky, walk).run(tmp_path), "paper": open_sky_run}
+    truth = np.load(open_sky / "truth" / "sensors.npz")
+    bias, err = {}, {}
+    for name, run in runs.items():
+        states = np.load(run.out_dir / "states_calibration.npz")
+        bias[name] = states["gyro_bias_radps"]
+        known = bias[name] != 0.0  # before the first estimate the bias is 0
+        true_bias = np.interp(states["t_s"], truth["t_gps_s"], truth["gyro_bias_radps"])
+        err[name] = np.degrees(np.sqrt(np.mean((bias[name] - true_bias)[known] ** 2)))
+    assert not np.array_equal(bias["walk"], bias["paper"])
+    assert err["walk"] < 0.01 and err["walk"] <= 1.05 * err["paper"]
+    figures = {name: run.metrics["methods"]["imu+gps-tc"]["error_per_100m_m"] for name, run in runs.items()}
+    assert figures["walk"] == pytest.approx(figures["paper"], rel=0.1)  # measured 0.0302 and 0.0301

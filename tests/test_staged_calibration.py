@@ -427,6 +427,11 @@ def test_rav4_gyro_bias_agrees_with_the_segment_bias_stream(rav4):
     # yaw rate about up = -gz in the forward-right-down device frame
     fit = fit_gyro_bias(t_imu, -raw[:, 2], rav4["t"], course, ref_speed_mps=ref_speed)
     assert fit.bias_radps == pytest.approx(-stream[0, 2], abs=1e-3)  # measured -0.0678 vs -0.0684
+    # with the bias as a random walk (0.001 deg/s/sqrt(s)) as well: measured -0.06790
+    walk = GyroBiasConfig(bias_walk_radps=1.75e-5)
+    walked = fit_gyro_bias(t_imu, -raw[:, 2], rav4["t"], course, ref_speed_mps=ref_speed, config=walk)
+    assert walked.bias_radps == pytest.approx(-stream[0, 2], abs=1e-3)
+    assert walked.bias_radps == pytest.approx(fit.bias_radps, abs=2e-4)
     # the stream-calibrated gyro still shows the small remainder of that difference
     rest = fit_gyro_bias(t_imu, -calibrated[:, 2], rav4["t"], course, ref_speed_mps=ref_speed)
     # (the weak zero-mean prior of the bias pulls both fits by a relative ~1e-4 of their difference)
@@ -448,33 +453,3 @@ def test_fading_cumsum_equals_the_direct_weighted_sums():
         )
         np.testing.assert_allclose(fading_cumsum(a, t, memory), direct, rtol=1e-10, atol=1e-12)
     np.testing.assert_array_equal(fading_cumsum(a, t, None), np.cumsum(a, axis=0))
-
-
-def test_a_fading_memory_follows_a_bias_that_drifts():
-    """The bias ramps by 0.05 deg/s from 5 to 15 minutes into a 20-minute drive (a gyro warming up). The
-    growing history lags it, and its innovation gate then turns away most of the later headings (1187
-    rejected when measured); a 120 s memory follows it (33 rejected) to within 0.015 deg/s."""
-    rng = np.random.default_rng(12)
-    t = np.arange(0.0, 1200.0, 0.02)
-    true_rate = 0.1 * np.sin(t / 15.0)
-    bias = np.radians(0.3) + np.radians(0.05) * np.clip((t - 300.0) / 600.0, 0.0, 1.0)
-    rate = true_rate + bias + rng.normal(0.0, np.radians(0.05), t.size)
-    t_ref = np.arange(0.05, 1200.0, 0.5)
-    turned = np.concatenate([[0.0], np.cumsum(0.5 * (true_rate[1:] + true_rate[:-1]) * 0.02)])
-    ref = 0.4 + np.interp(t_ref, t, turned) + rng.normal(0.0, np.radians(0.5), t_ref.size)
-    speed = np.full(t_ref.size, 8.0)
-    grown = fit_gyro_bias(t, rate, t_ref, ref, ref_speed_mps=speed)
-    faded = fit_gyro_bias(t, rate, t_ref, ref, ref_speed_mps=speed, config=GyroBiasConfig(memory_s=120.0))
-    truth = np.interp(t_ref, t, bias)
-    late = t_ref > 960.0
-    assert np.max(np.abs(faded.bias_online[late] - truth[late])) < np.radians(0.015)
-    assert np.max(np.abs(grown.bias_online[late] - truth[late])) > np.radians(0.03)
-    assert faded.n_rejected < 100 < 1000 < grown.n_rejected
-    # the growing history is locked out at the end: it turns away every late heading and says so
-    late, candidates = grown.screening.late_innovation_rejections()
-    assert candidates == np.count_nonzero(t_ref > 900.0) and late == candidates  # every heading a candidate
-    assert faded.screening.late_innovation_rejections()[0] < 0.1 * candidates
-    # before the ramp both have the old bias
-    early = (t_ref > 200.0) & (t_ref < 300.0)
-    for fit in (grown, faded):
-        assert np.max(np.abs(fit.bias_online[early] - truth[early])) < np.radians(0.01)

@@ -191,3 +191,21 @@ def test_smartloc_berlin_heading_held_over_its_stops(smartloc):
     pairs = np.flatnonzero(still[1:] & still[:-1])
     assert pairs.size == 2 and np.all(yaw[pairs + 1] == yaw[pairs])
     assert evaluate_trajectory(held, ref)["error_per_100m_m"] == pytest.approx(1.536, abs=0.01)
+
+
+def test_smartloc_berlin_online_bias_with_a_walk(smartloc):
+    """The pipeline's way: dead reckoning on the bias in force at each time (online), from the paper's
+    growing-history fit or with the bias as a random walk of 0.001 deg/s/sqrt(s) (``[gyro_bias]
+    bias_walk_radps``). Measured 1.533 and 1.451 m per 100 m (a 120 s memory: 1.572)."""
+    t, speed, rate, ref, yaw0, ref_speed = smartloc
+    scale = fit_wheel_scale(t, speed, ref.t_s, ref_speed).scale
+    figures = {}
+    for name, cfg in (("paper", GyroBiasConfig()), ("walk", GyroBiasConfig(bias_walk_radps=1.75e-5))):
+        fit = fit_gyro_bias(
+            t, rate, ref.t_s, ref.yaw_rad, ref_speed_mps=ref_speed, wheel_speed_mps=speed, config=cfg
+        )
+        first = fit.bias_online[np.isfinite(fit.bias_online)][0]
+        pose = dict(p0_enu_m=ref.p_enu_m[0], yaw0_rad=yaw0, scale=scale, bias_radps=fit.bias_at(t, first))
+        figures[name] = evaluate_trajectory(dead_reckon(t, speed, rate, **pose), ref)["error_per_100m_m"]
+    assert figures["paper"] == pytest.approx(1.533, abs=0.01)
+    assert figures["walk"] == pytest.approx(1.451, abs=0.01)

@@ -25,7 +25,9 @@ Three more sources of information enter the same least squares:
   until the car has turned (on a straight ``H`` barely changes and ``k`` is not observed).
 
 The estimate at a reference time uses the accepted headings up to it and the standstill samples up to
-it (causal), all alike or, with ``memory_s``, fading with their age (:func:`fading_cumsum`). The
+it (causal), all alike or, with ``memory_s``, fading with their age (:func:`fading_cumsum`); with
+``bias_walk_radps`` the bias is a random walk instead, and a Kalman filter (:mod:`dr_fg.staged.bias_walk`)
+takes the place of the least squares. The
 online bias is reported once its a-priori 1-sigma is at most ``max_sigma_radps``: from the bias-only
 pass until the three-unknown fit reaches that (in a steady turn a bias and a scale error
 look alike). The scale correction is reported once, in addition, its own 1-sigma is at most
@@ -39,10 +41,11 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
+from dr_fg.staged.bias_walk import filter_bias_walk
 from dr_fg.staged.config import StagedConfig
 from dr_fg.staged.dead_reckoning import gyro_heading_at
 from dr_fg.staged.screening import (
@@ -89,6 +92,18 @@ class GyroBiasConfig(StagedConfig):
     # 19-minute Nagoya drive 0.416 -> 0.357 m per 100 m (bias error RMS 0.030 -> 0.018 deg/s); the ten
     # 500 m seeds unchanged in the mean; the real smartLoc Berlin drive (283 s) 1.533 -> 1.572 (README).
     memory_s: float | None = Field(None, gt=0.0)
+    # None: the paper's constant bias. A density (rad/s/sqrt(s)) makes the bias a random walk, fitted
+    # by a Kalman filter (dr_fg.staged.bias_walk) that also takes the gyro's own angle random walk
+    # (gyro_sigma_radps over the CAN spacing). 1.75e-5 (0.001 deg/s/sqrt(s)): a simulated 35-minute
+    # drive 0.536 -> 0.254 m per 100 m, Nagoya 0.416 -> 0.339, the ten 500 m seeds unchanged in the
+    # mean, the real smartLoc Berlin drive 1.533 -> 1.451; ten times that, 0.379 and 0.938 (README).
+    bias_walk_radps: float | None = Field(None, gt=0.0)
+
+    @model_validator(mode="after")
+    def _one_way_to_forget(self):
+        if self.memory_s is not None and self.bias_walk_radps is not None:
+            raise ValueError("memory_s and bias_walk_radps both forget old references: set one of them")
+        return self
 
 
 @dataclass(frozen=True)
@@ -303,9 +318,23 @@ def fit_gyro_bias(
     )
 
 
-def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBiasFit:
-    """One least-squares pass of :func:`fit_gyro_bias` on checked series; ``turned`` (R,) is the scale
-    correction's column (the bias-corrected turned angle at the reference times, rad), or None."""
+@dataclass(frozen=True)
+class _Problem:
+    """What both estimators of a pass take: the standstill and prior information, the references less
+    the integrated raw rate ``d`` (unwrapped over the candidates), the screening masks, the weights, the
+    design rows ``(1, -tau, turned)`` and the last CAN sample up to each reference time."""
+
+    info: _Information
+    H: np.ndarray
+    d: np.ndarray
+    masks: tuple[np.ndarray, np.ndarray, np.ndarray]
+    weight: np.ndarray
+    tau: np.ndarray
+    x: np.ndarray
+    upto: np.ndarray
+
+
+def _problem(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> _Problem:
     # standstill sums of the CAN samples up to each reference time
     w_g = 1.0 / cfg.gyro_sigma_radps**2
     upto = np.searchsorted(t, rt, side="right") - 1
@@ -333,6 +362,26 @@ def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBia
     # not defined, outside the CAN span, where no reference is a candidate)
     col = np.zeros_like(tau) if turned is None else np.nan_to_num(turned)
     x = np.stack([np.ones_like(tau), -tau, col], axis=1)
+    return _Problem(info, H, d, masks, weight, tau, x, upto)
+
+
+def _uncertain(sigma: np.ndarray, scr: Screening, still: np.ndarray, cfg: GyroBiasConfig) -> DataError:
+    return scr.no_reference(
+        f"gyro-bias fit: the bias stays uncertain ({np.degrees(np.nanmin(sigma)):.3f} deg/s > "
+        f"{np.degrees(cfg.max_sigma_radps):.3f}) with {int(still.sum())} standstill samples",
+        cfg.min_speed_mps,
+    )
+
+
+def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBiasFit:
+    """One pass of :func:`fit_gyro_bias` on checked series; ``turned`` (R,) is the scale correction's
+    column (the bias-corrected turned angle at the reference times, rad), or None. The least squares,
+    or with ``bias_walk_radps`` the filter of :mod:`dr_fg.staged.bias_walk`."""
+    prob = _problem(t, rate, rt, ref, speed, still, cfg, turned)
+    if cfg.bias_walk_radps is not None:
+        return _walk_fit(t, rt, still, prob, cfg)
+    info, d, weight, tau, x = prob.info, prob.d, prob.weight, prob.tau, prob.x
+    col = x[:, 2]
 
     def aligned(accepted: np.ndarray) -> np.ndarray:
         e = np.zeros_like(d)
@@ -348,35 +397,92 @@ def _fit(t, rate, rt, ref, speed, still, cfg: GyroBiasConfig, turned) -> GyroBia
         enough = (before[-1] >= cfg.innovation_min_samples) & (sigma <= cfg.max_sigma_radps)
         return np.where(enough, wrap_angle(d - (h0 - b * tau + k * x[:, 2])), np.nan)
 
-    scr = gate_innovations(masks, innovation, cfg.max_innovation_rad, cfg.innovation_passes)
+    scr = gate_innovations(prob.masks, innovation, cfg.max_innovation_rad, cfg.innovation_passes)
     acc = scr.accepted
     e = aligned(acc)
     sums, _ = _normal_sums(x, e, weight, acc, rt, cfg.memory_s)
     h0, b, k, sigma, sigma_k = _solve(sums, info.G, info.GR, info)
     if not sigma[-1] <= cfg.max_sigma_radps:
-        raise scr.no_reference(
-            f"gyro-bias fit: the bias stays uncertain ({np.degrees(sigma[-1]):.3f} deg/s > "
-            f"{np.degrees(cfg.max_sigma_radps):.3f}) with {int(still.sum())} standstill samples",
-            cfg.min_speed_mps,
-        )
-    known = sigma <= cfg.max_sigma_radps
+        raise _uncertain(sigma[-1:], scr, still, cfg)
     t_anchor = float(rt[acc][0]) if acc.any() else float("nan")
-    res = (e - x @ np.array([h0[-1], b[-1], k[-1]]))[acc]
-    H_anchor = gyro_heading_at(t, rate, [t_anchor])[0]
     h_anchor = h0[-1] - b[-1] * (t_anchor - rt[0]) + k[-1] * np.interp(t_anchor, rt, col)
+    H_anchor = gyro_heading_at(t, rate, [t_anchor])[0]
+    res = (e - x @ np.array([h0[-1], b[-1], k[-1]]))[acc]
+    known = sigma <= cfg.max_sigma_radps
+    return _result(rt, b, sigma, k, sigma_k, known, h_anchor + H_anchor, t_anchor, res, scr, still, prob, cfg)
+
+
+def _walk_fit(t, rt, still, prob: _Problem, cfg: GyroBiasConfig) -> GyroBiasFit:
+    """The pass with a walking bias: the filter over the references and the standstill information
+    gained since each previous reference time (memory_s is None here, so the sums are plain)."""
+    invalid, low, varies = prob.masks
+    candidates = ~invalid & ~low & ~varies
+    f = filter_bias_walk(
+        rt,
+        prob.d,
+        prob.weight,
+        prob.x[:, 2],
+        candidates,
+        np.diff(prob.info.G, prepend=0.0),
+        np.diff(prob.info.GR, prepend=0.0),
+        walk_radps=cfg.bias_walk_radps,
+        arw_rad=cfg.gyro_sigma_radps * np.sqrt(np.median(np.diff(t))),  # white noise over the CAN spacing
+        bias_prior_info=prob.info.prior,
+        scale_prior_info=prob.info.scale_prior,
+        gate_rad=cfg.max_innovation_rad,
+        gate_min_samples=cfg.innovation_min_samples,
+        gate_max_sigma_radps=cfg.max_sigma_radps,
+    )
+    scr = Screening(f.accepted, int(invalid.sum()), int(low.sum()), int(varies.sum()), candidates)
+    # Once known, the filtered bias stays the best estimate even where its sigma grows again in a gap.
+    known = np.logical_or.accumulate(f.bias_sigma_radps <= cfg.max_sigma_radps)
+    if not known[-1]:
+        raise _uncertain(f.bias_sigma_radps, scr, still, cfg)
+    acc = f.accepted
+    anchor = int(np.argmax(acc)) if acc.any() else None
+    t_anchor = float(rt[anchor]) if anchor is not None else float("nan")
+    h_anchor = (
+        f.phi_rad[anchor] + f.scale_correction[anchor] * prob.x[anchor, 2] + prob.H[anchor]
+        if anchor is not None
+        else float("nan")
+    )
+    return _result(
+        rt,
+        f.bias_radps,
+        f.bias_sigma_radps,
+        f.scale_correction,
+        f.scale_correction_sigma,
+        known,
+        h_anchor,
+        t_anchor,
+        f.residual_rad[acc],
+        scr,
+        still,
+        prob,
+        cfg,
+    )
+
+
+def _result(
+    rt, b, sigma, k, sigma_k, known, heading_anchor, t_anchor, res, scr, still, prob, cfg
+) -> GyroBiasFit:
+    """The fit from its estimates at the reference times (R,), where the bias is reported (``known``)
+    and the accepted references' residuals."""
+    acc = scr.accepted
+    rms = float(np.sqrt(np.average(res**2, weights=prob.weight[acc]))) if acc.any() else np.nan
     return GyroBiasFit(
         bias_radps=float(b[-1]),
         sigma_radps=float(sigma[-1]),
         scale_correction=float(k[-1]),
         scale_correction_sigma=float(sigma_k[-1]),
-        heading0_rad=float(wrap_angle(h_anchor + H_anchor)),
+        heading0_rad=float(wrap_angle(heading_anchor)),
         t_anchor_s=t_anchor,
-        residual_rms_rad=float(np.sqrt(np.average(res**2, weights=weight[acc]))) if acc.any() else np.nan,
+        residual_rms_rad=rms,
         screening=scr,
-        n_standstill=int(still[: upto[-1] + 1].sum()),
+        n_standstill=int(still[: prob.upto[-1] + 1].sum()),
         t_s=rt,
         bias_online=np.where(known, b, np.nan),
         sigma_online=np.where(known, sigma, np.nan),
         scale_correction_online=np.where(known & (sigma_k <= cfg.max_scale_sigma), k, np.nan),
-        n_used_online=sums[-1].astype(int),
+        n_used_online=np.cumsum(acc).astype(int),
     )
