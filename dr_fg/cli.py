@@ -349,7 +349,7 @@ def _calibration_notes(metrics: dict) -> list[str]:
             )
     for key, what, remedy in (
         ("wheel_scale", "wheel-scale", "dr-fg info compares the CAN speed with the Doppler speed"),
-        ("gyro_bias", "gyro-bias", "[gyro_bias] memory_s = 120 in a --config file fades old headings"),
+        ("gyro_bias", "gyro-bias", "[gyro_bias] bias_walk_radps = 1.75e-5 in a --config file tracks it"),
     ):
         late, candidates = cal.get(f"{key}_late_rejected", 0), cal.get(f"{key}_late_candidates", 0)
         if late >= LOCKOUT_MIN_REJECTED and late >= LOCKOUT_SHARE * candidates:

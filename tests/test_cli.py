@@ -282,7 +282,7 @@ def test_the_table_notes_a_calibration_locked_out_by_its_history(capsys, late, n
     expected = (
         f"note: the staged gyro-bias fit turned away {late} of the last {candidates} Doppler references as "
         "off its growing-history fit: what it calibrates has probably drifted since, and the fit reports the "
-        "old value ([gyro_bias] memory_s = 120 in a --config file fades old headings; README, long drives)"
+        "old value ([gyro_bias] bias_walk_radps = 1.75e-5 in a --config file tracks it; README, long drives)"
     )
     assert (expected in out) is noted and ("note:" in out) is noted
 

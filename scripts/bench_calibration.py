@@ -1,0 +1,69 @@
+"""Time of the staged gyro-bias fit on a drive: the paper's growing history (the baseline, measured in
+the same run), a 120 s memory, and the bias as a random walk (the Kalman filter).
+
+    python scripts/bench_calibration.py [--drive DIR] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from dr_fg.errors import DrFgError
+from dr_fg.io import load_drive
+from dr_fg.pipeline import RunConfig, accepted_conventional, reference_series
+from dr_fg.products import gnss_products
+from dr_fg.sim import demo_drive
+from dr_fg.staged.calibration import GyroBiasConfig, fit_gyro_bias
+
+FITS = {
+    "growing history (paper)": GyroBiasConfig(),
+    "memory_s = 120": GyroBiasConfig(memory_s=120.0),
+    "bias_walk_radps = 1.75e-5": GyroBiasConfig(bias_walk_radps=1.75e-5),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--drive", type=Path, default=None, help="drive folder (default: the demo drive)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each fit; the best counts")
+    args = parser.parse_args()
+    if args.repeat < 1:
+        parser.error("--repeat must be at least 1")
+    try:
+        drive = load_drive(args.drive or demo_drive())
+    except DrFgError as err:
+        raise SystemExit(f"error: {err}") from None
+    config = RunConfig.build(methods=("imu+gps-tc",))
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin, velocity_config=config.velocity)
+    can = drive.can
+    fixes, _, body_speed, _ = accepted_conventional(drive, gnss, config, can.yaw_rate_radps)
+    speed, heading = reference_series(fixes, body_speed)
+    print(
+        f"drive {drive.name}: {can.t_s[-1] - can.t_s[0]:.0f} s, {can.t_s.size} CAN samples, "
+        f"{gnss.velocity.t_gps_s.size} reference epochs; best of {args.repeat}"
+    )
+    best = {}
+    for name, cfg in FITS.items():
+        times = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            fit_gyro_bias(
+                can.t_s,
+                can.yaw_rate_radps,
+                gnss.velocity.t_gps_s,
+                heading,
+                ref_speed_mps=speed,
+                wheel_speed_mps=can.wheel_speed_mps,
+                config=cfg,
+            )
+            times.append(time.perf_counter() - t0)
+        best[name] = min(times)
+    base = best["growing history (paper)"]
+    for name, s in best.items():
+        print(f"  {name:28s} {1e3 * s:8.1f} ms   ratio {s / base:5.2f}")
+
+
+if __name__ == "__main__":
+    main()
