@@ -94,9 +94,10 @@ class GyroBiasConfig(StagedConfig):
     memory_s: float | None = Field(None, gt=0.0)
     # None: the paper's constant bias. A density (rad/s/sqrt(s)) makes the bias a random walk, fitted
     # by a Kalman filter (dr_fg.staged.bias_walk) that also takes the gyro's own angle random walk
-    # (gyro_sigma_radps over the CAN spacing). 1.75e-5 (0.001 deg/s/sqrt(s)): a simulated 35-minute
-    # drive 0.536 -> 0.254 m per 100 m, Nagoya 0.416 -> 0.339, the ten 500 m seeds unchanged in the
-    # mean, the real smartLoc Berlin drive 1.533 -> 1.451; ten times that, 0.379 and 0.938 (README).
+    # (gyro_sigma_radps over the CAN spacing). 1.75e-5 (0.001 deg/s/sqrt(s)): imu+gps-tc on a simulated
+    # 35-minute drive 0.536 -> 0.254 m per 100 m, Nagoya 0.416 -> 0.339, the ten 500 m seeds unchanged
+    # in the mean; the real smartLoc Berlin drive dead-reckoned 1.533 -> 1.451; ten times that density,
+    # 0.379 and 0.938 on the first two (README).
     bias_walk_radps: float | None = Field(None, gt=0.0)
 
     @model_validator(mode="after")
