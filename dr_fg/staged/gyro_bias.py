@@ -109,16 +109,18 @@ class GyroBiasConfig(StagedConfig):
 
 @dataclass(frozen=True)
 class GyroBiasFit(ScreenedFit):
-    """Least-squares gyro yaw-rate bias, rad/s, and scale correction (dimensionless):
+    """Gyro yaw-rate bias, rad/s, and scale correction (dimensionless), least squares or filtered:
     ``true rate = (1 + scale_correction) * (measured rate - bias)``.
 
     ``sigma_radps`` and ``scale_correction_sigma`` are their a-priori 1-sigmas (the scale correction is
     0 with sigma 0 when it is not estimated, 0 with sigma NaN and never online when the drive never
     separates it from the bias). ``heading0_rad`` is the fitted heading at ``t_anchor_s`` (the first
     accepted reference time; both NaN when only standstill samples fixed the bias), so the calibrated
-    heading is ``heading0_rad`` plus the integral of the calibrated rate from ``t_anchor_s``. The online
-    arrays are at the reference times ``t_s`` (NaN while not yet known, see the module text);
-    ``n_standstill`` counts the standstill samples used.
+    heading is ``heading0_rad`` plus the integral of the calibrated rate from ``t_anchor_s`` (with a
+    walking bias, ``heading0_rad`` is the filter's heading there, from that first reference). The online
+    arrays are at the reference times ``t_s`` (NaN while not yet known, see the module text; a walking
+    bias stays known from the first time its sigma reaches ``max_sigma_radps``, though its sigma grows
+    again in a gap); ``n_standstill`` counts the standstill samples used.
     """
 
     bias_radps: float
