@@ -1,5 +1,6 @@
-"""Time of the staged gyro-bias fit on a drive: the paper's growing history (the baseline, measured in
-the same run), a 120 s memory, and the bias as a random walk (the Kalman filter).
+"""Time of the staged calibration fits on a drive: the gyro-bias fit with the paper's growing history
+(the baseline, measured in the same run), a 120 s memory and the bias as a random walk (the Kalman
+filter), and the wheel-scale fit with its check of its own history.
 
     python scripts/bench_calibration.py [--drive DIR] [--repeat N]
 """
@@ -15,7 +16,7 @@ from dr_fg.io import load_drive
 from dr_fg.pipeline import RunConfig, accepted_conventional, reference_series
 from dr_fg.products import gnss_products
 from dr_fg.sim import demo_drive
-from dr_fg.staged.calibration import GyroBiasConfig, fit_gyro_bias
+from dr_fg.staged.calibration import GyroBiasConfig, fit_gyro_bias, fit_wheel_scale
 
 FITS = {
     "growing history (paper)": GyroBiasConfig(),
@@ -44,25 +45,30 @@ def main() -> None:
         f"drive {drive.name}: {can.t_s[-1] - can.t_s[0]:.0f} s, {can.t_s.size} CAN samples, "
         f"{gnss.velocity.t_gps_s.size} reference epochs; best of {args.repeat}"
     )
-    best = {}
-    for name, cfg in FITS.items():
+    fits = {
+        f"gyro bias, {name}": lambda cfg=cfg: fit_gyro_bias(
+            can.t_s,
+            can.yaw_rate_radps,
+            gnss.velocity.t_gps_s,
+            heading,
+            ref_speed_mps=speed,
+            wheel_speed_mps=can.wheel_speed_mps,
+            config=cfg,
+        )
+        for name, cfg in FITS.items()
+    }
+    fits["wheel scale"] = lambda: fit_wheel_scale(can.t_s, can.wheel_speed_mps, gnss.velocity.t_gps_s, speed)
+    best, results = {}, {}
+    for name, fit in fits.items():
         times = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            fit_gyro_bias(
-                can.t_s,
-                can.yaw_rate_radps,
-                gnss.velocity.t_gps_s,
-                heading,
-                ref_speed_mps=speed,
-                wheel_speed_mps=can.wheel_speed_mps,
-                config=cfg,
-            )
+            results[name] = fit()
             times.append(time.perf_counter() - t0)
         best[name] = min(times)
-    base = best["growing history (paper)"]
+    base = best["gyro bias, growing history (paper)"]
     for name, s in best.items():
-        print(f"  {name:28s} {1e3 * s:8.1f} ms   ratio {s / base:5.2f}")
+        print(f"  {name:39s} {1e3 * s:8.1f} ms   ratio {s / base:5.2f}   ({results[name].n_used} references)")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from pydantic import Field
 
 from dr_fg.staged.config import StagedConfig
 from dr_fg.staged.gyro_bias import GyroBiasConfig, GyroBiasFit, fit_gyro_bias
+from dr_fg.staged.scale_history import online_scale
 from dr_fg.staged.screening import (
     ScreenedFit,
     Screening,
@@ -85,7 +86,8 @@ class WheelScaleFit(ScreenedFit):
 
 def _online_scale(w: np.ndarray, ref: np.ndarray, accepted: np.ndarray, min_samples: int, max_dev: float):
     """The online fit at every reference time, over the accepted samples up to it, less those more than
-    ``max_dev`` off that very fit once it has ``min_samples`` (iterated until the set settles).
+    ``max_dev`` off that very fit once it has ``min_samples`` (iterated until the set settles;
+    :func:`dr_fg.staged.scale_history.online_scale`, O(n log n) over the drive).
 
     The innovation test checks a sample against the fit *before* it, so the first samples of a drive
     are never checked; a wrong one among them (seed 5 of the simulated canyon: one Doppler speed 0.48 m/s
@@ -95,31 +97,17 @@ def _online_scale(w: np.ndarray, ref: np.ndarray, accepted: np.ndarray, min_samp
     Returns (scale, sigma, n_used, kept): (R,) each, ``kept`` the samples the last fit uses.
     """
     R = w.size
-    scale, sigma, n_used = np.full(R, np.nan), np.full(R, np.nan), np.zeros(R, dtype=int)
     idx = np.flatnonzero(accepted)  # at least one (the caller raises otherwise)
-    for m, k in enumerate(idx):
-        ww, yy = w[idx[: m + 1]], ref[idx[: m + 1]]
-        keep = np.ones(m + 1, dtype=bool)
-        for _ in range(m + 1):
-            s = np.sum(ww[keep] * yy[keep]) / np.sum(ww[keep] ** 2)
-            if m + 1 < min_samples:
-                break
-            new = np.abs(yy - s * ww) <= max_dev
-            if np.array_equal(new, keep) or not new.any():
-                break
-            keep = new
-        n = int(keep.sum())
-        scale[k], n_used[k] = s, n
-        if n > 1:
-            ssr = np.sum((yy[keep] - s * ww[keep]) ** 2)
-            sigma[k] = np.sqrt(ssr / (n - 1) / np.sum(ww[keep] ** 2))
+    fit_s, fit_sigma, fit_n, fit_kept = online_scale(w[idx], ref[idx], min_samples, max_dev)
+    scale, sigma, n_used = np.full(R, np.nan), np.full(R, np.nan), np.zeros(R, dtype=int)
+    scale[idx], sigma[idx], n_used[idx] = fit_s, fit_sigma, fit_n
     # between accepted samples the latest fit holds
     last = np.maximum.accumulate(np.where(accepted, np.arange(R), -1))
     held = last >= 0
     for x in (scale, sigma, n_used):
         x[held] = x[last[held]]
     kept = np.zeros(R, dtype=bool)
-    kept[idx[keep]] = True
+    kept[idx[fit_kept]] = True
     return scale, sigma, n_used, kept
 
 
