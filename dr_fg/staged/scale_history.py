@@ -3,7 +3,8 @@
 At each accepted reference the online fit ``s = sum(w y) / sum(w^2)`` is taken over the samples so far
 less those it puts more than ``max_dev`` off (``|y - s w| > max_dev``), iterated until the kept set
 settles (:func:`online_scale`). Redone from scratch at every sample that costs O(n) per sample and
-O(n^2) over a drive: 12,000 accepted references took 1.9 s, an hour at 10 Hz would take tens of seconds.
+O(n^2) over a drive: the 28,905 references of a simulated 35-minute open-sky drive took 5.4 s (0.9 s
+here).
 
 Here a sample's test is an interval of the scale, ``|y - s w| <= max_dev`` for ``s`` in ``[lo, hi]``,
 and the sums over the samples kept at a scale ``s`` are those over ``lo <= s`` less those over ``hi < s``.
