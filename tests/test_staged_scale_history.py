@@ -84,3 +84,14 @@ def test_zero_and_negative_wheel_speed_intervals():
     np.testing.assert_allclose(lo[:2], [0.95, 0.95])
     np.testing.assert_allclose(hi[:2], [1.05, 1.05])
     assert (lo[2], hi[2]) == (-np.inf, np.inf) and (lo[3], hi[3]) == (np.inf, np.inf)
+
+
+def test_zero_wheel_speeds_first_give_no_scale_and_no_error():
+    w = np.array([0.0, 0.0, 5.0, 5.0, 5.0])
+    y = np.array([1.2, 1.3, 4.9, 4.85, 4.8])
+    with np.errstate(invalid="ignore", divide="ignore"):  # the direct fit divides 0 by 0 there
+        slow = direct(w, y, 1, 0.3)
+    fast = online_scale(w, y, 1, 0.3)
+    assert np.isnan(fast[0][:2]).all() and np.isnan(slow[0][:2]).all()
+    np.testing.assert_allclose(fast[0][2:], slow[0][2:], rtol=1e-12)
+    np.testing.assert_array_equal(fast[2], slow[2])

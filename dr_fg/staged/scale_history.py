@@ -91,6 +91,11 @@ class _Stabbing:
         return n_lo == 0.0 and n_hi == 0.0
 
 
+def _fit(sums) -> float:
+    """The scale ``sum(w y) / sum(w^2)`` of the sums (NaN where every wheel speed is 0)."""
+    return sums[1] / sums[0] if sums[0] > 0.0 else float("nan")
+
+
 def scale_intervals(w: np.ndarray, y: np.ndarray, max_dev: float) -> tuple[np.ndarray, np.ndarray]:
     """Per sample, the scales ``[lo, hi]`` with ``|y - s w| <= max_dev`` (all scales, or none as
     ``[inf, inf]``, where ``w`` is 0)."""
@@ -124,18 +129,20 @@ def online_scale(w: np.ndarray, y: np.ndarray, min_samples: int, max_dev: float)
         total = [t + r for t, r in zip(total, row, strict=True)]
         # the kept set: every sample so far (key None), or those kept at the scale ``key``
         key, sums = None, total
-        s = sums[1] / sums[0]
+        s = _fit(sums)
         if m + 1 >= min_samples:
             for _ in range(m + 1):
+                if np.isnan(s):  # only zero wheel speeds so far: no scale, and no sample is off it
+                    break
                 new = stab.sums_at(s)
                 same = new[3] == m + 1 if key is None else stab.same_set(s, key)
                 if same or new[3] == 0.0:
                     break
                 key, sums = s, new
-                s = sums[1] / sums[0]
+                s = _fit(sums)
         count = int(round(sums[3]))
         scale[m], n_used[m] = s, count
-        if count > 1:
+        if count > 1 and sums[0] > 0.0:
             ssr = sums[2] - 2.0 * s * sums[1] + s * s * sums[0]
             sigma[m] = np.sqrt(max(ssr, 0.0) / (count - 1) / sums[0])
     kept = np.ones(n, dtype=bool) if key is None else (lo <= key) & (key <= hi)
