@@ -58,6 +58,33 @@ def test_a_run_reports_a_gap_in_a_turn_and_the_graph_holds_loosely_across_it(tmp
     assert gaps["longest_start_t_s"] == pytest.approx(t0 + 32.988, abs=1e-3)
 
 
+def test_after_a_long_gap_through_a_turn_the_graph_takes_its_heading_again_from_the_doppler(tmp_path):
+    """5 s of CAN cut out of the demo course's first turn (camera-less): the gyro only interpolates
+    across the gap, so the propagated heading misses most of the turn (84 deg), and the robust Doppler
+    factors then rejected the measurements that would correct it: joint-novo 73.7 m per 100 m, never
+    recovering. Re-initialised from the window after the gap (``[graph.heading_init] after_gaps``,
+    the start's search), measured 1.202 (imu+gps-tc 1.744)."""
+    from dr_fg.pipeline import Pipeline, RunConfig
+    from dr_fg.sim import simulate
+
+    path = simulate("shinjuku", tmp_path / "drive", seed=0, camera=False)
+    lines = (path / "can.csv").read_text().splitlines()
+    t0 = float(lines[1].split(",")[0])
+    kept = [line for line in lines[1:] if not 33.0 <= float(line.split(",")[0]) - t0 < 38.0]
+    (path / "can.csv").write_text("\n".join([lines[0], *kept]) + "\n")
+    runs = {}
+    for name, after in (("again", True), ("propagated", False)):
+        cfg = RunConfig.model_validate(
+            {"methods": ["joint-novo"], "graph": {"heading_init": {"after_gaps": after}}}
+        )
+        runs[name] = Pipeline(path, cfg).run(tmp_path / name).metrics
+    again, propagated = (runs[n]["methods"]["joint-novo"] for n in ("again", "propagated"))
+    assert again["error_per_100m_m"] < 2.0 and again["heading_rms_deg"] < 2.0  # measured 1.202, 1.68
+    assert propagated["error_per_100m_m"] > 20.0  # measured 73.7
+    assert runs["again"]["diagnostics"]["joint-novo"]["n_headings_after_can_gaps"] == 1
+    assert runs["propagated"]["diagnostics"]["joint-novo"]["n_headings_after_can_gaps"] == 0
+
+
 def test_the_graph_knows_how_much_of_each_interval_lies_in_a_gap():
     """CanIntegrals against a direct sum over the gaps; inside a gap only interpolation is left."""
     from types import SimpleNamespace

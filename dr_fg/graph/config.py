@@ -145,6 +145,14 @@ class HeadingInitConfig(_Frozen):
     min_speed_mps: float = Field(2.0, ge=0.0, description="Epochs below this speed count as not moving.")
     grid_step_deg: float = Field(1.0, gt=0.0, le=10.0, description="Heading grid over the full circle.")
     irls_iterations: int = Field(6, ge=1, description="Reweighting steps of the clock fit per grid heading.")
+    after_gaps: bool = Field(
+        True,
+        description="After each CAN gap of at least after_gap_min_s, the first node's initial value takes "
+        "the heading the same search finds in the window after the gap. Across a gap the gyro only "
+        "interpolates; through a turn the propagated heading can be tens of degrees off, and the robust "
+        "Doppler factors would then reject the measurements that could correct it.",
+    )
+    after_gap_min_s: float = Field(1.0, gt=0.0, description="The shortest gap after which it does so, s.")
 
 
 class CameraConfig(_Frozen):

@@ -26,6 +26,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -38,6 +39,7 @@ from dr_fg.graph.doppler import DopplerRows, doppler_rows
 from dr_fg.graph.heading_init import HeadingInit, initial_heading
 from dr_fg.graph.inputs import CanIntegrals, JointInputs
 from dr_fg.graph.landmarks import EXTRINSIC, Landmarks
+from dr_fg.io.containers import gaps
 from dr_fg.vo.ahead import TracksAhead
 from dr_fg.vo.config import FrontEndConfig
 from dr_fg.vo.frontend import STATUS_FAILED
@@ -163,6 +165,7 @@ class OnlineSmoother:
         self._segment_start = 0.0  # time of the newest segment's first node, s
         self._t0 = 0.0
         self._hold_until_s = 0.0  # states before this stay until it (the heading initialisation window)
+        self._after_gap: dict[int, float] = {}  # epoch index -> heading re-initialised after a CAN gap
         self._cutoff = -np.inf  # the smoother's marginalisation cutoff at the last update (timestamps)
         self._stamps: dict[float, float] = {}  # time (s) -> smoother timestamp
         self.landmarks: Landmarks | None = None
@@ -197,19 +200,10 @@ class OnlineSmoother:
         antenna_speed, course_offset = antenna_motion(
             can_e.wheel_speed_mps, can_e.yaw_rate_radps, inp.lever_arm_body_m
         )
-        init = initial_heading(
-            t_e,
-            _rows_at(self.rows, epochs),
-            g.los_enu[epochs],
-            antenna_speed,
-            can_e.yaw_rad,
-            float(t_e[0]),
-            float(can_e.yaw_rad[0]),
-            kernel_k=cfg.doppler.kernel_k,
-            config=cfg.heading_init,
-            course_offset_rad=course_offset,
-        )
+        heading_from = partial(self._heading_from, t_e, epochs, can_e, antenna_speed, course_offset)
+        init = heading_from(0)
         self._hold_until_s = init.t_end_s
+        self._after_gap = self._headings_after_gaps(t_e, heading_from)
         self._stamps.clear()
         if self._estimates_extrinsic():
             value, prior = self.landmarks.extrinsic_prior()
@@ -252,7 +246,8 @@ class OnlineSmoother:
                 e = int(index[ev])
                 t0 = time.perf_counter()
                 frame = pending_tracks[0] if pending_tracks is not None else -1
-                k = self._add_node(float(t_e[e]), int(epochs[e]), frame, can_e, e, first)
+                yaw = self._after_gap.get(e)
+                k = self._add_node(float(t_e[e]), int(epochs[e]), frame, can_e, e, first, yaw)
                 # the antenna's turn about the body origin needs the true rate: the raw one's bias
                 # (0.6 deg/s) times a lever arm 1.3 m ahead is 1.4 cm/s sideways, 0.1 deg of heading
                 est = self._last
@@ -290,6 +285,7 @@ class OnlineSmoother:
             "n_epochs_outside_can": int(t_e_all.size - epochs.size),
             "n_epochs_without_satellites": n_no_sats,
             "n_epochs_in_can_gaps": n_in_gap,
+            "n_headings_after_can_gaps": len(self._after_gap),
             "n_doppler_measurements": int(sum(r.columns.size for r in self.doppler)),
             "n_doppler_excluded": self.rows.n_excluded,
             "n_nodes": len(self.nodes.t_s),
@@ -377,10 +373,52 @@ class OnlineSmoother:
         self._new_tags.append(None)
         self.graph.push_back(factor)
 
+    def _heading_from(self, t_e, epochs, can_e, antenna_speed, course_offset, j: int) -> HeadingInit:
+        """:func:`initial_heading` over the epochs from index ``j`` of ``t_e`` on."""
+        return initial_heading(
+            t_e[j:],
+            _rows_at(self.rows, epochs[j:]),
+            self.inputs.gnss.los_enu[epochs[j:]],
+            antenna_speed[j:],
+            can_e.yaw_rad[j:],
+            float(t_e[j]),
+            float(can_e.yaw_rad[j]),
+            kernel_k=self.config.doppler.kernel_k,
+            config=self.config.heading_init,
+            course_offset_rad=course_offset[j:],
+        )
+
+    def _headings_after_gaps(self, t_e: np.ndarray, heading_from) -> dict[int, float]:
+        """For the first epoch after each CAN gap of at least ``heading_init.after_gap_min_s`` (with
+        ``heading_init.after_gaps``), the heading the Doppler of the window that follows gives, as at
+        the start (``heading_from(j)``; like the start, the online estimate there so looks that window
+        ahead). A window that finds none is left out, and that node keeps its propagated heading."""
+        cfg = self.config.heading_init
+        out: dict[int, float] = {}
+        if not cfg.after_gaps:
+            return out
+        for start, end in gaps(self.inputs.can_t_s):
+            j = int(np.searchsorted(t_e, end, side="left"))
+            if end - start < cfg.after_gap_min_s or j >= t_e.size - 1:
+                continue
+            try:
+                out[j] = heading_from(j).heading0_rad
+            except EstimationError:
+                continue
+        return out
+
     def _add_node(
-        self, t_s: float, epoch: int, frame: int, can: CanIntegrals, i: int, first: NodeState
+        self,
+        t_s: float,
+        epoch: int,
+        frame: int,
+        can: CanIntegrals,
+        i: int,
+        first: NodeState,
+        yaw_rad: float | None = None,
     ) -> int:
-        """Append a node at ``t_s`` with its motion factors (or priors for the first); returns its index."""
+        """Append a node at ``t_s`` with its motion factors (or priors for the first); returns its index.
+        ``yaw_rad``: the heading its initial value takes instead of the propagated one (after a gap)."""
         k = len(self.nodes.t_s)
         m = int((t_s - self._t0) // self.config.motion.segment_s)
         new_segment = k == 0 or m != self.nodes.segment[-1]
@@ -393,6 +431,11 @@ class OnlineSmoother:
             (d0, s0, y0, u0), (d1, s1, y1, u1) = self._can_prev, can_now
             dt = t_s - self.nodes.t_s[-1]
             state = self._last.predict(dt, d1 - d0, y1 - y0)
+            if yaw_rad is not None:
+                R = state.R_enu_body
+                turn = yaw_rad - np.arctan2(R[1, 0], R[0, 0])
+                c, s = np.cos(turn), np.sin(turn)
+                state = replace(state, R_enu_body=np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R)
             m_prev = self.nodes.segment[-1]
             for f in self.builder.motion(k - 1, k, m_prev, dt, d1 - d0, s1 - s0, y1 - y0, u1 - u0):
                 self._add(f)
