@@ -165,7 +165,9 @@ class OnlineSmoother:
         self._segment_start = 0.0  # time of the newest segment's first node, s
         self._t0 = 0.0
         self._hold_until_s = 0.0  # states before this stay until it (the heading initialisation window)
-        self._after_gap: dict[int, float] = {}  # epoch index -> heading re-initialised after a CAN gap
+        # headings re-found after CAN gaps, oldest first: (gap end s, heading rad, gyro integral there rad)
+        self._after_gaps: deque[tuple[float, float, float]] = deque()
+        self._n_after_gaps = 0
         self._cutoff = -np.inf  # the smoother's marginalisation cutoff at the last update (timestamps)
         self._stamps: dict[float, float] = {}  # time (s) -> smoother timestamp
         self.landmarks: Landmarks | None = None
@@ -203,7 +205,8 @@ class OnlineSmoother:
         heading_from = partial(self._heading_from, t_e, epochs, can_e, antenna_speed, course_offset)
         init = heading_from(0)
         self._hold_until_s = init.t_end_s
-        self._after_gap = self._headings_after_gaps(t_e, heading_from)
+        self._after_gaps = deque(self._headings_after_gaps(t_e, can_e, heading_from))
+        self._n_after_gaps = 0
         self._stamps.clear()
         if self._estimates_extrinsic():
             value, prior = self.landmarks.extrinsic_prior()
@@ -246,8 +249,7 @@ class OnlineSmoother:
                 e = int(index[ev])
                 t0 = time.perf_counter()
                 frame = pending_tracks[0] if pending_tracks is not None else -1
-                yaw = self._after_gap.get(e)
-                k = self._add_node(float(t_e[e]), int(epochs[e]), frame, can_e, e, first, yaw)
+                k = self._add_node(float(t_e[e]), int(epochs[e]), frame, can_e, e, first)
                 # the antenna's turn about the body origin needs the true rate: the raw one's bias
                 # (0.6 deg/s) times a lever arm 1.3 m ahead is 1.4 cm/s sideways, 0.1 deg of heading
                 est = self._last
@@ -285,7 +287,7 @@ class OnlineSmoother:
             "n_epochs_outside_can": int(t_e_all.size - epochs.size),
             "n_epochs_without_satellites": n_no_sats,
             "n_epochs_in_can_gaps": n_in_gap,
-            "n_headings_after_can_gaps": len(self._after_gap),
+            "n_headings_after_can_gaps": self._n_after_gaps,
             "n_doppler_measurements": int(sum(r.columns.size for r in self.doppler)),
             "n_doppler_excluded": self.rows.n_excluded,
             "n_nodes": len(self.nodes.t_s),
@@ -388,37 +390,32 @@ class OnlineSmoother:
             course_offset_rad=course_offset[j:],
         )
 
-    def _headings_after_gaps(self, t_e: np.ndarray, heading_from) -> dict[int, float]:
-        """For the first epoch after each CAN gap of at least ``heading_init.after_gap_min_s`` (with
-        ``heading_init.after_gaps``), the heading the Doppler of the window that follows gives, as at
-        the start (``heading_from(j)``; like the start, the online estimate there so looks that window
-        ahead). A window that finds none is left out, and that node keeps its propagated heading."""
+    def _headings_after_gaps(self, t_e: np.ndarray, can_e: CanIntegrals, heading_from) -> list:
+        """For each CAN gap of at least ``heading_init.after_gap_min_s`` (with ``heading_init.after_gaps``),
+        the heading the Doppler of the window after it gives at its first epoch ``j``, as at the start
+        (``heading_from(j)``; like the start, the online estimate there so looks that window ahead):
+        ``(gap end, heading, gyro integral at j)``. A window that finds none is left out, and the nodes
+        after that gap keep their propagated heading."""
         cfg = self.config.heading_init
-        out: dict[int, float] = {}
+        out = []
         if not cfg.after_gaps:
             return out
         for start, end in gaps(self.inputs.can_t_s):
             j = int(np.searchsorted(t_e, end, side="left"))
-            if end - start < cfg.after_gap_min_s or j >= t_e.size - 1:
+            if end - start < cfg.after_gap_min_s or end <= t_e[0] or j >= t_e.size - 1:
                 continue
             try:
-                out[j] = heading_from(j).heading0_rad
+                out.append((float(end), heading_from(j).heading0_rad, float(can_e.yaw_rad[j])))
             except EstimationError:
                 continue
         return out
 
     def _add_node(
-        self,
-        t_s: float,
-        epoch: int,
-        frame: int,
-        can: CanIntegrals,
-        i: int,
-        first: NodeState,
-        yaw_rad: float | None = None,
+        self, t_s: float, epoch: int, frame: int, can: CanIntegrals, i: int, first: NodeState
     ) -> int:
         """Append a node at ``t_s`` with its motion factors (or priors for the first); returns its index.
-        ``yaw_rad``: the heading its initial value takes instead of the propagated one (after a gap)."""
+        The first node after a gap whose heading was found again takes that heading (carried to it by
+        the gyro) as its initial value instead of the propagated one."""
         k = len(self.nodes.t_s)
         m = int((t_s - self._t0) // self.config.motion.segment_s)
         new_segment = k == 0 or m != self.nodes.segment[-1]
@@ -431,9 +428,11 @@ class OnlineSmoother:
             (d0, s0, y0, u0), (d1, s1, y1, u1) = self._can_prev, can_now
             dt = t_s - self.nodes.t_s[-1]
             state = self._last.predict(dt, d1 - d0, y1 - y0)
-            if yaw_rad is not None:
+            if self._after_gaps and t_s >= self._after_gaps[0][0]:
+                _, heading, gyro_at = self._after_gaps.popleft()
+                self._n_after_gaps += 1
                 R = state.R_enu_body
-                turn = yaw_rad - np.arctan2(R[1, 0], R[0, 0])
+                turn = heading + (y1 - gyro_at) - np.arctan2(R[1, 0], R[0, 0])
                 c, s = np.cos(turn), np.sin(turn)
                 state = replace(state, R_enu_body=np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R)
             m_prev = self.nodes.segment[-1]
