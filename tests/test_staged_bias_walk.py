@@ -14,7 +14,7 @@ from dr_fg.staged.calibration import GyroBiasConfig, fit_gyro_bias
 from dr_fg.staged.dead_reckoning import gyro_heading_at
 
 WALK = GyroBiasConfig(bias_walk_radps=np.radians(0.002))
-"""0.002 deg/s/sqrt(s): the simulator's bias random walk, a common figure for automotive yaw-rate sensors."""
+"""0.002 deg/s/sqrt(s): the simulator's bias random walk."""
 
 
 def filter_inputs(seed=3, n=500, scale=True):

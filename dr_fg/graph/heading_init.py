@@ -51,6 +51,21 @@ class HeadingInit:
     cost_ratio: float
 
 
+def window_end(t_s, wheel_speed_mps, config: HeadingInitConfig) -> int:
+    """Index of the epoch at which the window from ``t_s[0]`` (s) has moved ``config.moving_time_s``
+    above ``config.min_speed_mps`` (``wheel_speed_mps`` at the epochs); EstimationError if it never has."""
+    moving = np.asarray(wheel_speed_mps) > config.min_speed_mps
+    dt = np.diff(t_s, prepend=t_s[0])
+    moved_s = np.cumsum(np.where(moving, dt, 0.0))
+    reached = np.flatnonzero(moved_s >= config.moving_time_s)
+    if reached.size == 0:
+        raise EstimationError(
+            f"the vehicle never moves {config.moving_time_s:g} s above {config.min_speed_mps:g} m/s: "
+            "the initial heading is not observable"
+        )
+    return int(reached[0])
+
+
 def _robust_cost(theta, dH, V, uE, uN, y, sigma, tau, k: float, iterations: int):
     """Cauchy cost (G,) at each grid heading ``theta`` (G,) with (rho, alpha) fitted; also (rho, alpha)."""
     ang = theta[:, None] + dH[None, :]
@@ -104,16 +119,7 @@ def initial_heading(
     EstimationError
         When the vehicle never moves long enough, or the window holds fewer than 3 measurements.
     """
-    moving = np.asarray(wheel_speed_mps) > config.min_speed_mps
-    dt = np.diff(t_s, prepend=t_s[0])
-    moved_s = np.cumsum(np.where(moving, dt, 0.0))
-    reached = np.flatnonzero(moved_s >= config.moving_time_s)
-    if reached.size == 0:
-        raise EstimationError(
-            f"the vehicle never moves {config.moving_time_s:g} s above {config.min_speed_mps:g} m/s: "
-            "the initial heading is not observable"
-        )
-    end = int(reached[0])
+    end = window_end(t_s, wheel_speed_mps, config)
     win = (t_s <= t_s[end]) & (t_s >= t_s[end] - config.max_window_s)
     use = rows.usable & win[:, None]
     j, i = np.nonzero(use)

@@ -36,7 +36,7 @@ from dr_fg.errors import EstimationError
 from dr_fg.graph.builder import DopplerFactorRecord, FactorBuilder, NodeState, node_keys, segment_keys
 from dr_fg.graph.config import JointConfig, SmootherConfig
 from dr_fg.graph.doppler import DopplerRows, doppler_rows
-from dr_fg.graph.heading_init import HeadingInit, initial_heading
+from dr_fg.graph.heading_init import HeadingInit, initial_heading, window_end
 from dr_fg.graph.inputs import CanIntegrals, JointInputs
 from dr_fg.graph.landmarks import EXTRINSIC, Landmarks
 from dr_fg.io.containers import gaps
@@ -376,18 +376,21 @@ class OnlineSmoother:
         self.graph.push_back(factor)
 
     def _heading_from(self, t_e, epochs, can_e, antenna_speed, course_offset, j: int) -> HeadingInit:
-        """:func:`initial_heading` over the epochs from index ``j`` of ``t_e`` on."""
+        """:func:`initial_heading` over the window from epoch index ``j`` of ``t_e`` (only its epochs are
+        copied: after a gap the rest of a long drive would be, once per gap)."""
+        cfg = self.config.heading_init
+        w = slice(j, j + window_end(t_e[j:], antenna_speed[j:], cfg) + 1)
         return initial_heading(
-            t_e[j:],
-            _rows_at(self.rows, epochs[j:]),
-            self.inputs.gnss.los_enu[epochs[j:]],
-            antenna_speed[j:],
-            can_e.yaw_rad[j:],
+            t_e[w],
+            _rows_at(self.rows, epochs[w]),
+            self.inputs.gnss.los_enu[epochs[w]],
+            antenna_speed[w],
+            can_e.yaw_rad[w],
             float(t_e[j]),
             float(can_e.yaw_rad[j]),
             kernel_k=self.config.doppler.kernel_k,
-            config=self.config.heading_init,
-            course_offset_rad=course_offset[j:],
+            config=cfg,
+            course_offset_rad=course_offset[w],
         )
 
     def _headings_after_gaps(self, t_e: np.ndarray, can_e: CanIntegrals, heading_from) -> list:

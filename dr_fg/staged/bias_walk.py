@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dr_fg.errors import DataError
+from dr_fg.staged.screening import as_series
 
 
 @dataclass(frozen=True)
@@ -80,12 +81,10 @@ def filter_bias_walk(
     gate_rad, gate_min_samples, gate_max_sigma_radps : the innovation gate, applied once this many
         references have entered and the bias sigma is at most ``gate_max_sigma_radps``.
     """
-    t = np.asarray(t_s, dtype=float)
     series = [np.asarray(a) for a in (e_rad, weight, turned_rad, candidates, still_info, still_info_rate)]
-    if t.ndim != 1 or any(a.shape != t.shape for a in series):
-        raise DataError(f"bias-walk filter: every series must have the shape of the times {t.shape}")
-    if t.size and not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0.0)):
-        raise DataError("bias-walk filter: times must be finite and increase", epoch=_first_bad_time(t))
+    if any(a.shape != np.shape(t_s) for a in series):
+        raise DataError(f"bias-walk filter: every series must have the shape of the times {np.shape(t_s)}")
+    t, _ = as_series("bias-walk filter", t_s, series[0])
     cand = series[3].astype(bool)
     bad = cand & ~(
         np.isfinite(series[0]) & np.isfinite(series[1]) & (series[1] > 0.0) & np.isfinite(series[2])
@@ -164,9 +163,3 @@ def transition(dt: float, walk_radps: float, arw_rad: float, n: int) -> tuple[np
     Q[0, 1] = Q[1, 0] = -q_b * dt**2 / 2.0
     Q[1, 1] = q_b * dt
     return F, Q
-
-
-def _first_bad_time(t: np.ndarray) -> int:
-    bad = ~np.isfinite(t)
-    bad[1:] |= ~(np.diff(t) > 0.0)
-    return int(np.argmax(bad))

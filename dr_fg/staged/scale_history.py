@@ -36,14 +36,8 @@ class _Tree:
                 node[k] += values[k]
             i += i & -i
 
-    def prefix(self, count: int, k: int | None = None):
-        """Sums over the first ``count`` slots: all four (a list), or quantity ``k`` alone."""
-        if k is not None:
-            total, i = 0.0, count
-            while i > 0:
-                total += self.sums[i][k]
-                i -= i & -i
-            return total
+    def prefix(self, count: int) -> list[float]:
+        """The four sums over the first ``count`` slots."""
         out = [0.0, 0.0, 0.0, 0.0]
         i = count
         while i > 0:
@@ -52,6 +46,14 @@ class _Tree:
                 out[q] += node[q]
             i -= i & -i
         return out
+
+    def prefix_count(self, count: int) -> float:
+        """The last quantity's sum alone (the samples' count) over the first ``count`` slots."""
+        total, i = 0.0, count
+        while i > 0:
+            total += self.sums[i][3]
+            i -= i & -i
+        return total
 
 
 class _Stabbing:
@@ -82,12 +84,9 @@ class _Stabbing:
             return True
         a, b = min(a, b), max(a, b)
         lo_sorted, hi_sorted = self.lo_sorted, self.hi_sorted
-        n_lo = self.by_lo.prefix(bisect_right(lo_sorted, b), 3) - self.by_lo.prefix(
-            bisect_right(lo_sorted, a), 3
-        )
-        n_hi = self.by_hi.prefix(bisect_left(hi_sorted, b), 3) - self.by_hi.prefix(
-            bisect_left(hi_sorted, a), 3
-        )
+        by_lo, by_hi = self.by_lo, self.by_hi
+        n_lo = by_lo.prefix_count(bisect_right(lo_sorted, b)) - by_lo.prefix_count(bisect_right(lo_sorted, a))
+        n_hi = by_hi.prefix_count(bisect_left(hi_sorted, b)) - by_hi.prefix_count(bisect_left(hi_sorted, a))
         return n_lo == 0.0 and n_hi == 0.0
 
 
