@@ -261,6 +261,11 @@ def _run(
 MOUNTING_NOTE_DEG = 0.2
 
 
+# A focal length found this far (%) from the dataset's is worth a line under the table: on the ten
+# exactly calibrated seeds the joint graph's estimates stayed within 0.23 % of it (README).
+FOCAL_NOTE_PCT = 0.3
+
+
 def _fmt(value, spec: str) -> str:
     """A figure for the table; n/a where it has no value (a drive shorter than one 100 m piece)."""
     return "n/a" if value is None else format(value, spec)
@@ -290,7 +295,8 @@ def _print_table(metrics: dict) -> None:
             f"{n}: {100 * v['fraction']:.0f}%" for n, v in per_n.items() if v["epochs"] and int(n) > 0
         )
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
-    notes = _mounting_notes(metrics.get("diagnostics", {})) + _calibration_notes(metrics)
+    diagnostics = metrics.get("diagnostics", {})
+    notes = _mounting_notes(diagnostics) + _focal_notes(diagnostics) + _calibration_notes(metrics)
     for line in notes + _timing_notes(metrics) + _gap_notes(metrics):
         console.print(line, markup=False)  # notes name config sections in [brackets]
 
@@ -372,6 +378,20 @@ def _mounting_notes(diagnostics: dict) -> list[str]:
                 f"note: {name} estimated the camera mounting {yaw:+.2f} deg about body z from "
                 f"T_body_camera ({d['mounting_rotation_change_deg']:.2f} deg in all; "
                 f"diagnostics.{name}.T_body_camera in metrics.json)"
+            )
+    return notes
+
+
+def _focal_notes(diagnostics: dict) -> list[str]:
+    """A line for each joint method whose estimated focal length came out ``FOCAL_NOTE_PCT`` or more
+    off the dataset's ``fx``."""
+    notes = []
+    for name, d in diagnostics.items():
+        change = d.get("focal_length_change_pct")
+        if change is not None and abs(change[0]) >= FOCAL_NOTE_PCT:
+            notes.append(
+                f"note: {name} estimated the focal length {change[0]:+.2f} % from dataset.toml's "
+                f"(fx {d['fx_px']:.1f} px, fy {d['fy_px']:.1f} px; diagnostics.{name} in metrics.json)"
             )
     return notes
 

@@ -231,6 +231,19 @@ def test_run_takes_a_config_file_and_the_no_vo_ablation(tmp_path):
     assert len(lines) == 1 and str(cfg) in lines[0] and "lag_s" in lines[0], res.stderr
 
 
+@pytest.mark.parametrize(("change_pct", "noted"), [(-0.55, True), (0.3, True), (0.23, False), (None, False)])
+def test_the_table_notes_an_estimated_focal_length(capsys, change_pct, noted):
+    found = {} if change_pct is None else {"focal_length_change_pct": [change_pct, change_pct]}
+    found |= {"fx_px": 682.4, "fy_px": 682.5} if found else {}
+    diagnostics = {"joint": {"n_blocks": 3}, "joint-batch": found}
+    _print_table({"drive": {"name": "d"}, "methods": {}, "diagnostics": diagnostics})
+    out = " ".join(capsys.readouterr().out.split())  # the console wraps long lines
+    assert ("note: " in out) is noted
+    if noted:
+        assert f"note: joint-batch estimated the focal length {change_pct:+.2f} % from dataset.toml's" in out
+        assert "(fx 682.4 px, fy 682.5 px;" in out
+
+
 @pytest.mark.parametrize(("yaw_deg", "noted"), [(-0.99, True), (0.2, True), (0.02, False), (None, False)])
 @pytest.mark.parametrize("estimator", ["vo", "joint"])
 def test_the_table_notes_an_estimated_camera_mounting(capsys, estimator, yaw_deg, noted):

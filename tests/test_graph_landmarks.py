@@ -10,7 +10,7 @@ from gtsam.symbol_shorthand import L, X
 
 from dr_fg.graph.builder import NodeState
 from dr_fg.graph.config import CameraConfig
-from dr_fg.graph.landmarks import EXTRINSIC, Landmarks
+from dr_fg.graph.landmarks import EXTRINSIC, INTRINSICS, Landmarks
 from dr_fg.io.containers import CameraCalibration
 from dr_fg.vo import geometry
 from dr_fg.vo.frontend import FrameTracks
@@ -28,7 +28,11 @@ CAL = CameraCalibration(
     ),
 )
 OUTLIER = 999  # a track that slides over the image: no 3-D point explains it
-PROJECTIONS = (gtsam.GenericProjectionFactorCal3_S2, gtsam_unstable.ProjectionFactorPPPCal3_S2)
+PROJECTIONS = (
+    gtsam.GenericProjectionFactorCal3_S2,
+    gtsam_unstable.ProjectionFactorPPPCal3_S2,
+    gtsam_unstable.ProjectionFactorPPPCCal3_S2,
+)
 
 
 class Host:
@@ -49,6 +53,9 @@ class Host:
 
     def body_T_camera(self) -> np.ndarray:
         return CAL.T_body_camera
+
+    def camera_K(self) -> np.ndarray:
+        return CAL.K
 
     def point_of(self, key: int) -> np.ndarray:
         return self.points[key]
@@ -210,3 +217,86 @@ def test_marginalisation_drops_old_observations_of_live_landmarks():
     # At the end of the drive every landmark leaves, its estimate recorded.
     assert marks.before_update(np.inf, host) == []
     assert host.values.size() == marks.stats.n_landmarks
+
+
+def test_focal_prior_frees_one_scale_and_holds_the_rest():
+    """The intrinsics prior's whitened error: 1 for fx and fy scaled together by its sigma, about 1 for
+    the principal point moved by the held sigma (0.05 px), and large for the aspect ratio changed by
+    1 px in fx alone (its part across the free direction, 1 / sqrt(2) px, against 0.05 px)."""
+    value, prior = Landmarks(CAL, CameraConfig(focal_length_sigma_ratio=0.01)).intrinsics_prior()
+    np.testing.assert_allclose(value.K(), CAL.K)
+    assert prior.keys() == [INTRINSICS]
+
+    def whitened(fx, fy, cx, cy):
+        values = gtsam.Values()
+        values.insert(INTRINSICS, gtsam.Cal3_S2(fx, fy, 0.0, cx, cy))
+        return float(np.linalg.norm(prior.whitenedError(values)))
+
+    f = CAL.fx
+    assert whitened(1.01 * f, 1.01 * f, CAL.cx, CAL.cy) == pytest.approx(1.0, rel=1e-4)
+    assert whitened(0.99 * f, 0.99 * f, CAL.cx, CAL.cy) == pytest.approx(1.0, rel=1e-4)
+    assert whitened(f, f, CAL.cx + 0.05, CAL.cy) == pytest.approx(1.0, rel=1e-4)
+    assert whitened(f + 1.0, f, CAL.cx, CAL.cy) == pytest.approx(np.sqrt(0.5) / 0.05, rel=1e-3)
+
+
+def test_estimated_focal_length_reduces_to_the_fixed_one():
+    """At the calibrated intrinsics, the observation with the intrinsics as a state has the error and
+    the pose, mounting and point Jacobians of the one that holds them; a focal-length step moves the
+    prediction by the pixel's offset from the principal point over the focal length (an independent
+    formula: ``u = fx x / z + cx``)."""
+    rng = np.random.default_rng(11)
+    with_k = Landmarks(CAL, CameraConfig(estimate_focal_length=True))
+    held = Landmarks(CAL, CameraConfig())
+    value, _ = with_k.intrinsics_prior()
+    T = pose(3.0, 0.3)
+    P = T[:3, :3] @ (CAL.T_body_camera[:3, :3] @ [0.5, -0.3, 12.0] + CAL.T_body_camera[:3, 3]) + T[:3, 3]
+    for _ in range(5):
+        host_a, host_b = Host({}), Host({})
+        px = rng.uniform([50.0, 50.0], [590.0, 430.0])
+        for m, h in ((with_k, host_a), (held, host_b)):
+            m._live[1] = 0.0
+            m._observe(h, 0, 1, px, 0.0)
+        a, b = host_a.factors[0], host_b.factors[0]
+        assert isinstance(a, gtsam_unstable.ProjectionFactorPPPCCal3_S2)
+        assert isinstance(b, gtsam_unstable.ProjectionFactorPPPCal3_S2)
+        values = gtsam.Values()
+        values.insert(X(0), gtsam.Pose3(T).retract(rng.normal(0.0, 0.02, 6)))
+        values.insert(L(1), P + rng.normal(0.0, 0.3, 3))
+        values.insert(EXTRINSIC, gtsam.Pose3(CAL.T_body_camera))
+        values.insert(INTRINSICS, value)
+        np.testing.assert_allclose(a.unwhitenedError(values), b.unwhitenedError(values), atol=1e-9)
+        ja, jb = a.linearize(values).jacobian()[0], b.linearize(values).jacobian()[0]
+        # columns: a = [X | E | L | K], b = [X | E | L] (keys in that order)
+        np.testing.assert_allclose(ja[:, :15], jb, atol=1e-9)
+        assert np.linalg.norm(ja[:, 15:17]) > 0.0  # the focal lengths are observed
+        # The error is linear in fx and fy: a step of 1 px moves the prediction by its offset from the
+        # principal point over the focal length.
+        uv = a.unwhitenedError(values) + px  # the predicted pixel
+        for i, (fx, fy) in enumerate(((CAL.fx + 1.0, CAL.fy), (CAL.fx, CAL.fy + 1.0))):
+            values.update(INTRINSICS, gtsam.Cal3_S2(fx, fy, 0.0, CAL.cx, CAL.cy))
+            step = a.unwhitenedError(values) + px - uv
+            expected = np.zeros(2)
+            expected[i] = (uv[i] - (CAL.cx, CAL.cy)[i]) / (CAL.fx, CAL.fy)[i]
+            np.testing.assert_allclose(step, expected, atol=1e-9)
+        values.update(INTRINSICS, value)
+
+
+def test_focal_length_needs_the_mounting_state():
+    with pytest.raises(ValueError, match="estimate_focal_length needs estimate_extrinsic"):
+        CameraConfig(estimate_focal_length=True, estimate_extrinsic=False)
+
+
+@pytest.mark.parametrize("estimate_focal_length", [False, True])
+def test_reslot_finds_every_live_observation_again(estimate_focal_length):
+    """After a rebuild the landmarks re-read their observations' slots from the new graph: the same
+    (time, record) pairs, now at the graph's own slots, whichever key comes last in the factor."""
+    _, host, marks = run(CameraConfig(estimate_focal_length=estimate_focal_length))
+    marks.placed(host.tags)
+    before = {tid: sorted((t, record) for t, _, record in slots) for tid, slots in marks._slots.items()}
+    assert before
+    graph = gtsam.NonlinearFactorGraph()
+    for f in host.factors:  # slot i holds record i
+        graph.push_back(f)
+    marks.reslot(graph, [float(k) for k in range(5)])
+    assert {tid: sorted((t, r) for t, _, r in slots) for tid, slots in marks._slots.items()} == before
+    assert all(slot == record for slots in marks._slots.values() for _, slot, record in slots)

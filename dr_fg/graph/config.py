@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class _Frozen(BaseModel):
@@ -216,6 +216,26 @@ class CameraConfig(_Frozen):
         description="Prior sigma of the mounting's lever arm, m per axis (barely observable from a "
         "forward camera: the prior holds it near the dataset's value).",
     )
+    estimate_focal_length: bool = Field(
+        False,
+        description="Estimate the camera's focal length (one Cal3_S2 state K(0) shared by every "
+        "observation, with a prior at dataset.toml's: fx and fy scaled together, the aspect ratio, skew "
+        "and principal point held by a tight prior). "
+        "A focal length off by e scales every turn the landmarks see by about 1 / (1 + e), against the "
+        "gyro's turn. Needs estimate_extrinsic.",
+    )
+    focal_length_sigma_ratio: float = Field(
+        0.02,
+        gt=0.0,
+        lt=0.5,
+        description="Prior sigma of the focal length's scale (fx and fy together), relative.",
+    )
+
+    @model_validator(mode="after")
+    def _focal_needs_mounting(self) -> CameraConfig:
+        if self.estimate_focal_length and not self.estimate_extrinsic:
+            raise ValueError("estimate_focal_length needs estimate_extrinsic (one factor takes both states)")
+        return self
 
 
 class SmootherConfig(_Frozen):

@@ -13,8 +13,12 @@ the body-to-camera mounting is a state, ``E(0)`` (Pose3, ``T_body_camera``), sha
 (``ProjectionFactorPPPCal3_S2``), with a prior at the dataset's calibration; otherwise the calibration is
 held fixed (``GenericProjectionFactorCal3_S2`` with ``body_P_sensor = T_body_camera``). Why: the wheel
 factors hold the car's travel along body x, so a camera whose mounting is off in yaw by even 1 deg sees
-every keyframe's travel turned by that angle, and the two pull the trajectory apart. The mounting is
-never marginalised (the smoother restamps it at every update).
+every keyframe's travel turned by that angle, and the two pull the trajectory apart. With
+``estimate_focal_length`` the intrinsics are a state too, ``K(0)`` (Cal3_S2 with one scale of both
+focal lengths free, the rest held by a tight prior; ``ProjectionFactorPPPCCal3_S2``): a focal length
+off by ``e`` makes the landmarks see every turn about ``1 / (1 + e)`` times the gyro's. The
+observations stay the pixels undistorted with the dataset's intrinsics. Neither state is ever
+marginalised (the smoother restamps them at every update).
 
 A landmark's timestamp is its newest observation, so the fixed lag marginalises it once no keyframe in
 the window sees it; while it lives on, its observations from keyframes that leave the window are
@@ -29,7 +33,7 @@ from typing import TYPE_CHECKING
 import gtsam
 import gtsam_unstable
 import numpy as np
-from gtsam.symbol_shorthand import E, L, X
+from gtsam.symbol_shorthand import E, K, L, X
 
 from dr_fg.graph.builder import NodeState
 from dr_fg.graph.config import CameraConfig
@@ -63,8 +67,20 @@ class _Track:
 
 EXTRINSIC = E(0)
 """Key of the estimated body-to-camera mounting (Pose3 ``T_body_camera``)."""
+INTRINSICS = K(0)
+"""Key of the estimated intrinsics (Cal3_S2: fx, fy, skew, cx, cy, px)."""
 
-_PROJECTION_TYPES = (gtsam.GenericProjectionFactorCal3_S2, gtsam_unstable.ProjectionFactorPPPCal3_S2)
+_PROJECTION_TYPES = (
+    gtsam.GenericProjectionFactorCal3_S2,
+    gtsam_unstable.ProjectionFactorPPPCal3_S2,
+    gtsam_unstable.ProjectionFactorPPPCCal3_S2,
+)
+_LANDMARK_CHR = ord("l")
+# Skew and principal point are held where the calibration puts them when the focal lengths are
+# estimated: the principal point trades against the mounting's yaw and pitch (1 px at fx = 686 is
+# 0.08 deg), which the mounting state already takes up. 0.05 px, not tighter: with 1e-3 px the
+# smoother's Cholesky failed once on the demo drive (the QR fallback made the run 4x slower).
+_HELD_INTRINSICS_SIGMA_PX = 0.05
 
 
 def _pose(state: NodeState) -> np.ndarray:
@@ -90,6 +106,7 @@ class Landmarks:
         self.T_body_camera = np.asarray(calibration.T_body_camera, dtype=float)  # the estimate, if estimated
         self._body_P_camera = gtsam.Pose3(self.T_body_camera)  # the calibration
         self.estimate_extrinsic = config.estimate_extrinsic
+        self.estimate_focal_length = config.estimate_focal_length
         self._noise = gtsam.noiseModel.Robust.Create(
             gtsam.noiseModel.mEstimator.Huber.Create(config.huber_k),
             gtsam.noiseModel.Isotropic.Sigma(2, config.pixel_sigma_px),
@@ -116,6 +133,17 @@ class Landmarks:
         noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
         return self._body_P_camera, gtsam.PriorFactorPose3(EXTRINSIC, self._body_P_camera, noise)
 
+    def intrinsics_prior(self) -> tuple[gtsam.Cal3_S2, gtsam.PriorFactorCal3_S2]:
+        """The estimated intrinsics' initial value and prior: the dataset's, with the focal lengths free
+        by one common scale, ``(fx, fy) = (1 + e) (fx0, fy0)`` with ``e`` of sigma
+        ``focal_length_sigma_ratio``, and the pixel aspect ratio, skew and principal point held (to
+        ``_HELD_INTRINSICS_SIGMA_PX``). With fx and fy free apart, fy wandered by up to 1.1 % on the
+        demo drive: little in a car's motion turns the camera about its x axis, which fy scales."""
+        c, ratio, held = self._cal, self.config.focal_length_sigma_ratio, _HELD_INTRINSICS_SIGMA_PX
+        f = np.array([c.fx(), c.fy(), 0.0, 0.0, 0.0])
+        cov = ratio**2 * np.outer(f, f) + held**2 * np.eye(5)
+        return c, gtsam.PriorFactorCal3_S2(INTRINSICS, c, gtsam.noiseModel.Gaussian.Covariance(cov))
+
     def counts(self) -> dict:
         s = self.stats
         return {
@@ -137,6 +165,8 @@ class Landmarks:
         cfg = self.config
         if self.estimate_extrinsic:  # gate and triangulate through the mounting as now estimated
             self.T_body_camera = host.body_T_camera()
+        if self.estimate_focal_length:  # ... and through the intrinsics
+            self.K = host.camera_K()
         ids = ft.ids[ft.inlier]
         px = ft.px_undistorted[ft.inlier]
         T_cw = geometry.invert(_pose(state) @ self.T_body_camera)
@@ -237,7 +267,11 @@ class Landmarks:
 
     def _observe(self, host: OnlineSmoother, node: int, tid: int, px: np.ndarray, t_s: float) -> None:
         uv = np.asarray(px, dtype=float)
-        if self.estimate_extrinsic:
+        if self.estimate_focal_length:
+            factor = gtsam_unstable.ProjectionFactorPPPCCal3_S2(
+                uv, self._noise, X(node), EXTRINSIC, L(tid), INTRINSICS
+            )
+        elif self.estimate_extrinsic:
             factor = gtsam_unstable.ProjectionFactorPPPCal3_S2(
                 uv, self._noise, X(node), EXTRINSIC, L(tid), self._cal
             )
@@ -258,7 +292,8 @@ class Landmarks:
                 continue
             f = factors.at(slot)
             if isinstance(f, _PROJECTION_TYPES):
-                kx, kl = f.keys()[0], f.keys()[-1]
+                kx = f.keys()[0]
+                kl = next(k for k in f.keys() if gtsam.Symbol(k).chr() == _LANDMARK_CHR)
                 tid = gtsam.Symbol(kl).index()
                 if tid in self._live:
                     t = node_t_s[gtsam.Symbol(kx).index()]

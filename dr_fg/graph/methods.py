@@ -19,7 +19,7 @@ from dr_fg.frames import mounting_change
 from dr_fg.graph.batch import levenberg_marquardt
 from dr_fg.graph.config import JointConfig
 from dr_fg.graph.inputs import JointInputs
-from dr_fg.graph.landmarks import EXTRINSIC
+from dr_fg.graph.landmarks import EXTRINSIC, INTRINSICS
 from dr_fg.graph.online import OnlineResult, OnlineSmoother
 from dr_fg.graph.result import NodeSeries, rejected_measurements
 from dr_fg.staged.methods import MethodResult
@@ -61,6 +61,20 @@ def _mounting(ctx: RunContext, T_est: np.ndarray | None) -> dict:
     return mounting_change(np.asarray(ctx.drive.camera.calibration.T_body_camera, dtype=float), T_est)
 
 
+def _focal_length(ctx: RunContext, K_est: np.ndarray | None) -> dict:
+    """The estimated focal lengths and their change from the drive's calibration, %; empty where they
+    were held fixed."""
+    if K_est is None:
+        return {}
+    cal = ctx.drive.camera.calibration
+    fx, fy = float(K_est[0, 0]), float(K_est[1, 1])
+    return {
+        "fx_px": fx,
+        "fy_px": fy,
+        "focal_length_change_pct": [100.0 * (fx / cal.fx - 1.0), 100.0 * (fy / cal.fy - 1.0)],
+    }
+
+
 def _diagnostics(ctx: RunContext, res: OnlineResult, wall_s: float) -> dict:
     u = res.update_s * 1e3
     hi = res.heading_init
@@ -75,6 +89,7 @@ def _diagnostics(ctx: RunContext, res: OnlineResult, wall_s: float) -> dict:
         "heading_init_measurements": hi.n_measurements,
         "heading_init_cost_ratio": hi.cost_ratio,
         **_mounting(ctx, res.T_body_camera),
+        **_focal_length(ctx, res.K),
     }
 
 
@@ -144,4 +159,6 @@ def method_joint_batch(ctx: RunContext) -> MethodResult:
     }
     if lm.values.exists(EXTRINSIC):
         diagnostics.update(_mounting(ctx, lm.values.atPose3(EXTRINSIC).matrix()))
+    if lm.values.exists(INTRINSICS):
+        diagnostics.update(_focal_length(ctx, lm.values.atCal3_S2(INTRINSICS).K()))
     return _finish(ctx, "joint-batch", res, series, diagnostics)

@@ -38,7 +38,7 @@ from dr_fg.graph.config import JointConfig, SmootherConfig
 from dr_fg.graph.doppler import DopplerRows, doppler_rows
 from dr_fg.graph.heading_init import HeadingInit, initial_heading, window_end
 from dr_fg.graph.inputs import CanIntegrals, JointInputs
-from dr_fg.graph.landmarks import EXTRINSIC, Landmarks
+from dr_fg.graph.landmarks import EXTRINSIC, INTRINSICS, Landmarks
 from dr_fg.io.containers import gaps
 from dr_fg.vo.ahead import TracksAhead
 from dr_fg.vo.config import FrontEndConfig
@@ -75,6 +75,7 @@ class OnlineResult:
     heading_init : the initial heading guess.
     T_body_camera : (4, 4) the estimated body-to-camera mounting at the end of the drive, or None where
         it is held fixed (or there is no camera).
+    K : (3, 3) the estimated intrinsics at the end of the drive, px, or None where they are held fixed.
     rejection_weight : robust weight below which a Doppler measurement counts as rejected.
     counts : JSON-ready counts (epochs used / outside the CAN span / without satellites, landmarks ...).
     """
@@ -97,6 +98,7 @@ class OnlineResult:
     rejection_weight: float
     counts: dict
     T_body_camera: np.ndarray | None = None
+    K: np.ndarray | None = None
 
     def batch_graph(self) -> gtsam.NonlinearFactorGraph:
         """The factors the smoother itself used: ``graph`` without the ``dropped`` observations.
@@ -212,6 +214,10 @@ class OnlineSmoother:
             value, prior = self.landmarks.extrinsic_prior()
             self._new_values.insert(EXTRINSIC, value)
             self._add(prior)
+        if self._estimates_intrinsics():
+            value, prior = self.landmarks.intrinsics_prior()
+            self._new_values.insert(INTRINSICS, value)
+            self._add(prior)
         c, s = np.cos(init.heading0_rad), np.sin(init.heading0_rad)
         first = NodeState(
             R_enu_body=np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]),
@@ -316,6 +322,7 @@ class OnlineSmoother:
             rejection_weight=self.builder.rejection_weight,
             counts=counts,
             T_body_camera=self.body_T_camera() if self._estimates_extrinsic() else None,
+            K=self.camera_K() if self._estimates_intrinsics() else None,
         )
 
     # -------------------------------------------------------------- helpers
@@ -363,6 +370,18 @@ class OnlineSmoother:
 
     def _estimates_extrinsic(self) -> bool:
         return self.landmarks is not None and self.landmarks.estimate_extrinsic
+
+    def camera_K(self) -> np.ndarray:
+        """Current estimate (3, 3) of the camera intrinsics, px (only while they are estimated)."""
+        return self._intrinsics().K()
+
+    def _intrinsics(self) -> gtsam.Cal3_S2:
+        if self._new_values.exists(INTRINSICS):
+            return self._new_values.atCal3_S2(INTRINSICS)
+        return self.smoother.calculateEstimateCal3_S2(INTRINSICS)
+
+    def _estimates_intrinsics(self) -> bool:
+        return self.landmarks is not None and self.landmarks.estimate_focal_length
 
     def point_of(self, key: int) -> np.ndarray:
         """Current estimate (3,) of landmark ``key`` (pending or in the smoother), ENU m."""
@@ -471,8 +490,12 @@ class OnlineSmoother:
                     self._record(k)
             if self.landmarks is not None:
                 remove = self.landmarks.before_update(cutoff, self)
-        if self._estimates_extrinsic():  # the mounting is never marginalised: it stays the newest state
-            self._new_stamps[EXTRINSIC] = self.stamp(self.nodes.t_s[-1])
+        # The mounting and the intrinsics are never marginalised: they stay the newest states.
+        newest = self.stamp(self.nodes.t_s[-1])
+        if self._estimates_extrinsic():
+            self._new_stamps[EXTRINSIC] = newest
+        if self._estimates_intrinsics():
+            self._new_stamps[INTRINSICS] = newest
         try:
             self.smoother.update(self._new_factors, self._new_values, self._new_stamps, remove)
         except RuntimeError as err:
@@ -542,6 +565,12 @@ class OnlineSmoother:
             self.landmarks.before_update(np.inf, self)
         if self._estimates_extrinsic():
             self.values.insert(EXTRINSIC, gtsam.Pose3(self.body_T_camera()))
+        if self._estimates_intrinsics():
+            self.values.insert(INTRINSICS, self._intrinsics())
+
+
+# A focal length that moved by this since its linearisation is relinearised (0.07 % of fx = 686 px).
+_RELINEARIZE_INTRINSICS_PX = 0.5
 
 
 def _fixed_lag(cfg: SmootherConfig, factorization: str) -> gtsam.IncrementalFixedLagSmoother:
@@ -570,6 +599,7 @@ def _thresholds(cfg: SmootherConfig) -> gtsam.ISAM2ThresholdMap:
         ("g", [1e3]),
         ("l", [cfg.relinearize_landmark_m] * 3),
         ("e", [rot, rot, rot, pos, pos, pos]),
+        ("k", [_RELINEARIZE_INTRINSICS_PX] * 5),
     ):
         out.insert((symbol, np.array(limit, dtype=float)))
     return out
