@@ -152,6 +152,25 @@ def test_mounting_prior_sigma_about_each_body_axis(axis):
     assert np.linalg.norm(prior.whitenedError(values)) == pytest.approx(1.0, rel=1e-6)
 
 
+def paired_observations(first: Landmarks, second: Landmarks, rng, n: int = 5):
+    """``n`` observations of landmark 1 from keyframe 0 at random pixels, each made by two landmark
+    set-ups: yields both factors, Values at a perturbed pose and point with the calibrated mounting, and
+    the pixel."""
+    T = pose(3.0, 0.3)
+    P = T[:3, :3] @ (CAL.T_body_camera[:3, :3] @ [0.5, -0.3, 12.0] + CAL.T_body_camera[:3, 3]) + T[:3, 3]
+    for _ in range(n):
+        hosts = Host({}), Host({})
+        px = rng.uniform([50.0, 50.0], [590.0, 430.0])
+        for marks, host in zip((first, second), hosts, strict=True):
+            marks._live[1] = 0.0
+            marks._observe(host, 0, 1, px, 0.0)
+        values = gtsam.Values()
+        values.insert(X(0), gtsam.Pose3(T).retract(rng.normal(0.0, 0.02, 6)))
+        values.insert(L(1), P + rng.normal(0.0, 0.3, 3))
+        values.insert(EXTRINSIC, gtsam.Pose3(CAL.T_body_camera))
+        yield hosts[0].factors[0], hosts[1].factors[0], values, px
+
+
 def test_estimated_mounting_reduces_to_the_fixed_one():
     """At the calibrated mounting, the observation with the mounting as a state has the error and the
     pose and point Jacobians of gtsam's projection factor with the mounting fixed (body_P_sensor)."""
@@ -161,21 +180,9 @@ def test_estimated_mounting_reduces_to_the_fixed_one():
     value, prior = marks.extrinsic_prior()
     np.testing.assert_allclose(value.matrix(), CAL.T_body_camera)
     assert prior.keys() == [EXTRINSIC]
-    T = pose(3.0, 0.3)
-    P = T[:3, :3] @ (CAL.T_body_camera[:3, :3] @ [0.5, -0.3, 12.0] + CAL.T_body_camera[:3, 3]) + T[:3, 3]
-    for _ in range(5):
-        host_a, host_b = Host({}), Host({})
-        px = rng.uniform([50.0, 50.0], [590.0, 430.0])
-        for m, h in ((marks, host_a), (fixed, host_b)):
-            m._live[1] = 0.0
-            m._observe(h, 0, 1, px, 0.0)
-        a, b = host_a.factors[0], host_b.factors[0]
+    for a, b, values, _ in paired_observations(marks, fixed, rng):
         assert isinstance(a, gtsam_unstable.ProjectionFactorPPPCal3_S2)
         assert isinstance(b, gtsam.GenericProjectionFactorCal3_S2)
-        values = gtsam.Values()
-        values.insert(X(0), gtsam.Pose3(T).retract(rng.normal(0.0, 0.02, 6)))
-        values.insert(L(1), P + rng.normal(0.0, 0.3, 3))
-        values.insert(EXTRINSIC, value)
         np.testing.assert_allclose(a.unwhitenedError(values), b.unwhitenedError(values), atol=1e-9)
         ja, jb = a.linearize(values).jacobian()[0], b.linearize(values).jacobian()[0]
         # columns: a = [X | E | L] (keys in that order), b = [X | L]
@@ -248,21 +255,9 @@ def test_estimated_focal_length_reduces_to_the_fixed_one():
     with_k = Landmarks(CAL, CameraConfig(estimate_focal_length=True))
     held = Landmarks(CAL, CameraConfig())
     value, _ = with_k.intrinsics_prior()
-    T = pose(3.0, 0.3)
-    P = T[:3, :3] @ (CAL.T_body_camera[:3, :3] @ [0.5, -0.3, 12.0] + CAL.T_body_camera[:3, 3]) + T[:3, 3]
-    for _ in range(5):
-        host_a, host_b = Host({}), Host({})
-        px = rng.uniform([50.0, 50.0], [590.0, 430.0])
-        for m, h in ((with_k, host_a), (held, host_b)):
-            m._live[1] = 0.0
-            m._observe(h, 0, 1, px, 0.0)
-        a, b = host_a.factors[0], host_b.factors[0]
+    for a, b, values, px in paired_observations(with_k, held, rng):
         assert isinstance(a, gtsam_unstable.ProjectionFactorPPPCCal3_S2)
         assert isinstance(b, gtsam_unstable.ProjectionFactorPPPCal3_S2)
-        values = gtsam.Values()
-        values.insert(X(0), gtsam.Pose3(T).retract(rng.normal(0.0, 0.02, 6)))
-        values.insert(L(1), P + rng.normal(0.0, 0.3, 3))
-        values.insert(EXTRINSIC, gtsam.Pose3(CAL.T_body_camera))
         values.insert(INTRINSICS, value)
         np.testing.assert_allclose(a.unwhitenedError(values), b.unwhitenedError(values), atol=1e-9)
         ja, jb = a.linearize(values).jacobian()[0], b.linearize(values).jacobian()[0]
