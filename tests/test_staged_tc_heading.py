@@ -12,7 +12,7 @@ from test_staged_synthetic import T0_GPS_S, Truth, keep_satellites, simulate_gns
 
 from dr_fg.errors import ConfigError, DataError
 from dr_fg.frames import wrap_angle
-from dr_fg.staged.tc_heading import TcHeadingConfig, TcReason, gross_outliers, tc_heading
+from dr_fg.staged.tc_heading import TcHeadingConfig, TcReason, _reliability, gross_outliers, tc_heading
 
 PASSED = [TcReason.ACCEPTED, TcReason.SHORT_HISTORY, TcReason.UNRELIABLE]  # through tests 1-4
 STRAIGHT = Truth(yaw0_rad=np.radians(45.0), yaw_rate_amp_radps=0.0, speed_amp_mps=0.0)
@@ -318,6 +318,88 @@ def test_weak_signals_and_low_satellites_are_masked():
     assert np.all(res.n_sats_epoch == 6)
 
 
+PAPER_RELIABILITY = {
+    "reliability_statistic": "variance",
+    "reliability_epochs": 10,
+    "reliability_min_span_s": 0.0,
+    "reliability_gyro_scale_error": 0.0,
+}
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [{}, {"reliability_s": 3.0}, PAPER_RELIABILITY, {**PAPER_RELIABILITY, "reliability_epochs": 4}],
+)
+def test_reliability_statistic_matches_a_direct_loop(settings):
+    """Both statistics, over a history in seconds or in epochs, against a plain loop over each epoch's
+    history: the median of |e| less the allowance, or the sample standard deviation of e, with
+    ``e = wrap(d_j - d_k)``; epochs that did not pass tests 1-4 take no part, and the wrap at 180 deg
+    does not show."""
+    rng = np.random.default_rng(5)
+    n = 200
+    t = 1000.0 + 0.1 * np.arange(n)
+    gyro = np.cumsum(rng.normal(0.0, 0.05, n))
+    heading = wrap_angle(gyro + 3.1 + rng.normal(0.0, 0.02, n) + np.radians(4.0) * (rng.random(n) < 0.05))
+    ok = rng.random(n) < 0.8
+    cfg = TcHeadingConfig(**settings)
+    n_passed, oldest, deviation = _reliability(t, heading, gyro, ok, cfg)
+    d = heading - gyro
+    for k in range(n):
+        if cfg.reliability_epochs is None:
+            history = np.flatnonzero((t <= t[k]) & (t >= t[k] - cfg.reliability_s - 1e-6))
+        else:
+            history = np.arange(max(0, k - cfg.reliability_epochs + 1), k + 1)
+        history = history[ok[history]]
+        assert n_passed[k] == history.size
+        if not ok[k]:
+            assert np.isnan(deviation[k])
+            continue
+        assert oldest[k] == pytest.approx(t[k] - t[history].min())
+        e = np.angle(np.exp(1j * (d[history] - d[k])))  # an independent wrap
+        if cfg.reliability_statistic == "variance":
+            expected = np.std(e, ddof=1) if e.size > 1 else np.nan
+        else:
+            expected = np.median(
+                np.abs(e) - cfg.reliability_gyro_scale_error * np.abs(gyro[history] - gyro[k])
+            )
+        np.testing.assert_allclose(deviation[k], expected, atol=1e-12)
+
+
+def test_the_papers_reliability_test_on_a_clean_drive_and_a_jumping_gyro():
+    """The paper's test (the spread of the last 10 epochs) accepts the clean drive's headings as the
+    default does. A gyro heading that jumps by 30 deg: the default holds the correct headings after
+    the jump back for seconds, as their offset to the gyro changed against its 20 s history; the
+    paper's 10 epochs (0.5 s here) have forgotten the jump by the time the windows are clean again."""
+    g = simulate_gnss(Truth(), 60.0, seed=12)
+    tau = g.t_gps_s - T0_GPS_S
+    paper = TcHeadingConfig(**PAPER_RELIABILITY)
+    res = run(g, paper)
+    assert res.accepted[tau >= 1.0].all()
+    assert np.abs(heading_error_deg(res, g)[res.accepted]).max() < 0.3
+    gyro = np.unwrap(g.true_yaw_rad) + 0.7 + np.radians(30.0) * (tau >= 25.0)
+    default, papers = run(g, gyro_rad=gyro), run(g, paper, gyro_rad=gyro)
+    after = (tau > 29.0) & (tau < 33.0)
+    assert np.all(default.reason[after] == TcReason.UNRELIABLE)
+    assert papers.accepted[after].all()
+    assert np.abs(heading_error_deg(papers, g)[papers.accepted]).max() < 0.3
+
+
+def test_a_single_epoch_spread_is_no_pass():
+    """With the variance statistic a history of one epoch has no spread: the heading is unreliable,
+    not accepted (the default's median of one epoch is 0, and it passes)."""
+    g = simulate_gnss(STRAIGHT, 10.0, seed=3)
+    one = {**PAPER_RELIABILITY, "reliability_epochs": 2, "reliability_min_epochs": 1}
+    tau = g.t_gps_s - T0_GPS_S
+    res = run(g, TcHeadingConfig(**one))
+    first = np.flatnonzero(np.isin(res.reason, PASSED))[0]  # its history holds itself alone
+    assert res.reason[first] == TcReason.UNRELIABLE
+    assert res.accepted[tau > tau[first] + 1.0].all()
+    median = run(
+        g, TcHeadingConfig(reliability_epochs=2, reliability_min_epochs=1, reliability_min_span_s=0.0)
+    )
+    assert median.accepted[first]
+
+
 def test_bad_inputs_and_settings_raise():
     g = simulate_gnss(Truth(), 2.0, seed=10)
     args = g.inputs(g.true_speed_mps, g.true_yaw_rad)
@@ -329,3 +411,9 @@ def test_bad_inputs_and_settings_raise():
         TcHeadingConfig(window_s=-1.0)
     with pytest.raises(ConfigError, match="windw_s: Extra inputs"):
         TcHeadingConfig(windw_s=2.0)
+    with pytest.raises(
+        ConfigError, match="reliability_gyro_scale_error applies to the median statistic only"
+    ):
+        TcHeadingConfig(reliability_statistic="variance")
+    with pytest.raises(ConfigError, match="reliability_epochs"):
+        TcHeadingConfig(reliability_epochs=1)

@@ -62,7 +62,9 @@ spans a gap of the CAN log is refused first, as ``CAN_GAP``):
    its share of the turn between the two epochs (1 % of a 90 deg corner is 0.9 deg): the paper's
    calibration fits the gyro bias only, and without the allowance a 1 % scale error had the test
    reject headings after the corners. With the scale estimated too (``[gyro_bias]
-   scale_prior_sigma``), the allowance can be 0.
+   scale_prior_sigma``), the allowance can be 0. ``reliability_statistic = "variance"`` with
+   ``reliability_epochs = 10`` gives the paper's own test instead: the sample standard deviation of
+   ``wrap(d_j - d_k)`` over those of the last 10 epochs that passed 1-4 (no allowance).
 """
 
 from __future__ import annotations
@@ -70,9 +72,10 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 from scipy.stats import chi2 as chi2_dist
 
 from dr_fg.antenna import antenna_motion
@@ -143,6 +146,21 @@ class TcHeadingConfig(StagedConfig):
     # With the gyro scale estimated, 0.064 either way, and seeds 0-9 gave 0.227 with 0 against 0.234
     # with 0.5 % (measured before the wheel-scale fit checked its own history).
     reliability_gyro_scale_error: float = Field(0.005, ge=0.0)
+    # The paper's test: the variance of d over the last 10 epochs below a threshold. "variance" compares
+    # its square root, the sample standard deviation of wrap(d_j - d_k), with
+    # reliability_max_deviation_deg; reliability_epochs counts the history in epochs instead of
+    # reliability_s seconds (README, Methods: the figures of both).
+    reliability_statistic: Literal["median", "variance"] = "median"
+    reliability_epochs: int | None = Field(None, ge=2)
+
+    @model_validator(mode="after")
+    def _allowance_needs_the_median(self):
+        if self.reliability_statistic == "variance" and self.reliability_gyro_scale_error > 0.0:
+            raise ValueError(
+                "reliability_gyro_scale_error applies to the median statistic only: set it to 0 with "
+                "reliability_statistic = 'variance'"
+            )
+        return self
 
     def window_settings(self) -> WindowSettings:
         return WindowSettings(
@@ -292,21 +310,30 @@ def _bias_information(cn0_dbhz: np.ndarray, used: np.ndarray, cfg: TcHeadingConf
     return (cfg.sigma_sat_bias_mps * 10.0 ** (cfg.sat_bias_growth_per_db * deficit)) ** -2
 
 
-def _reliability(t, heading, gyro_heading, ok, span_s: float, gyro_scale_error: float):
-    """Per epoch (E,): how many epochs of the last ``span_s`` (the current one included) passed, how
-    far back the oldest of them lies (s), and the median over them of ``|wrap(d_j - d_k)| -
-    gyro_scale_error * |H_k - H_j|`` with ``d = heading - gyro_heading`` and ``H = gyro_heading``
-    (unwrapped), rad: how far the current epoch ``k`` sits from the gyro-propagated headings of the
-    others beyond what a gyro scale error could explain (NaN where the current epoch did not pass).
-    The absolute value keeps the median free of the wrap at 180 deg."""
-    jc, inside = _trailing(t, np.arange(t.size), _epochs_within(t, span_s) + 1, span_s + 1e-9)
+def _reliability(t, heading, gyro_heading, ok, cfg: TcHeadingConfig):
+    """Per epoch (E,): how many epochs of the history (the last ``cfg.reliability_s``, or the last
+    ``cfg.reliability_epochs`` epochs, the current one included) passed, how far back the oldest of
+    them lies (s), and the statistic of ``e_j = wrap(d_j - d_k)``, with ``d = heading - gyro_heading``,
+    over them, rad: the median of ``|e_j| - gyro_scale_error * |H_k - H_j|`` (``H = gyro_heading``,
+    unwrapped), how far the current epoch ``k`` sits from the gyro-propagated headings of the others
+    beyond what a gyro scale error could explain; or (``"variance"``, the paper's) the sample standard
+    deviation of ``e_j``. NaN where the current epoch did not pass. Taking ``e_j`` against the current
+    epoch keeps both free of the wrap at 180 deg."""
+    if cfg.reliability_epochs is None:
+        span = cfg.reliability_s
+        jc, inside = _trailing(t, np.arange(t.size), _epochs_within(t, span) + 1, span + 1e-9)
+    else:
+        jc, inside = _trailing(t, np.arange(t.size), cfg.reliability_epochs, np.inf)
     d = np.where(ok, heading - gyro_heading, np.nan)
     passed = inside & ok[jc]
-    allowed = gyro_scale_error * np.abs(gyro_heading[:, None] - gyro_heading[jc])
+    e = np.where(passed, wrap_angle(d[jc] - d[:, None]), np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # epochs that did not pass: no statistic
-        excess = np.abs(wrap_angle(d[jc] - d[:, None])) - allowed
-        deviation = np.nanmedian(np.where(passed, excess, np.nan), axis=1)
+        if cfg.reliability_statistic == "variance":
+            deviation = np.nanstd(e, axis=1, ddof=1)
+        else:
+            allowed = cfg.reliability_gyro_scale_error * np.abs(gyro_heading[:, None] - gyro_heading[jc])
+            deviation = np.nanmedian(np.abs(e) - allowed, axis=1)
     oldest = np.max(np.where(passed, t[:, None] - t[jc], 0.0), axis=1)
     return passed.sum(1), oldest, deviation
 
@@ -465,12 +492,11 @@ def tc_heading(
     for bad, code in checks:
         reason[(reason == TcReason.ACCEPTED) & bad] = code
     ok = reason == TcReason.ACCEPTED
-    n_passed, back, deviation = _reliability(
-        t, out["heading"], H0, ok, cfg.reliability_s, cfg.reliability_gyro_scale_error
-    )
+    n_passed, back, deviation = _reliability(t, out["heading"], H0, ok, cfg)
     short = (n_passed < cfg.reliability_min_epochs) | (back < cfg.reliability_min_span_s)
     reason[ok & short] = TcReason.SHORT_HISTORY
-    reason[ok & ~short & (deviation > np.radians(cfg.reliability_max_deviation_deg))] = TcReason.UNRELIABLE
+    # NaN fails: a standard deviation of a single epoch says nothing
+    reason[ok & ~short & ~(deviation <= np.radians(cfg.reliability_max_deviation_deg))] = TcReason.UNRELIABLE
     return TcHeadingResult(
         t_gps_s=t,
         heading_rad=out["heading"],
