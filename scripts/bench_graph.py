@@ -1,7 +1,8 @@
 """Benchmark of the joint graph: online latency, its growth over a long drive, batch scaling, memory.
 
 1. Online per-epoch update latency (median, p95) on the demo drive with and without the camera, and
-   the real-time factor of ``joint`` there, front end (image decoding and tracking) included.
+   with the camera's focal length estimated too (its wall time against the camera run's, same run),
+   and the real-time factor of ``joint`` there, front end (image decoding and tracking) included.
 2. Latency growth on a long drive (camera off: rendering 6 km of images takes too long): p95 of the
    updates in the last fifth of the drive against the first fifth (must stay <= 1.3).
 3. Batch scaling: our Levenberg-Marquardt on a drive and on one twice as long (camera off), both times
@@ -10,8 +11,8 @@
    long drive.
 
 Drives are simulated once into ``dr_fg.io.cache_dir()/bench-graph``.
-Run: ``python scripts/bench_graph.py`` (long drive 6 km, twice-as-long pair 3/6 km; about 15 min) or
-``--quick`` (1.5 / 3 km, no demo drive).
+Run: ``python scripts/bench_graph.py`` (long drive 6 km, twice-as-long pair 3/6 km; about 15 min),
+``--quick`` (1.5 / 3 km, no demo drive) or ``--demo`` (the demo drive only).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from dr_fg.graph.batch import levenberg_marquardt
-from dr_fg.graph.config import JointConfig
+from dr_fg.graph.config import CameraConfig, JointConfig
 from dr_fg.graph.inputs import JointInputs
 from dr_fg.graph.online import OnlineResult, OnlineSmoother
 from dr_fg.io import cache_dir, load_drive
@@ -44,13 +45,13 @@ def long_drive(length_m: float) -> Path:
     return path
 
 
-def online(path: Path, camera: bool) -> tuple[OnlineResult, float, float]:
+def online(path: Path, camera: bool, config: JointConfig | None = None) -> tuple[OnlineResult, float, float]:
     """The online run over a drive: result, wall time (s) and the drive's duration (s)."""
     drive = load_drive(path)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
     inputs = JointInputs.from_drive(drive, gnss, p0_enu_m=np.zeros(3), camera=camera)
     t0 = time.perf_counter()
-    res = OnlineSmoother(inputs, JointConfig()).run()
+    res = OnlineSmoother(inputs, config or JointConfig()).run()
     return res, time.perf_counter() - t0, float(res.node_t_s[-1] - res.node_t_s[0])
 
 
@@ -62,14 +63,22 @@ def latency_line(label: str, update_s: np.ndarray) -> str:
 def bench_demo() -> None:
     path = demo_drive()
     print(f"demo drive {path.name}")
-    for camera in (False, True):
-        res, wall, duration = online(path, camera)
-        label = "with VO   " if camera else "without VO"
+    focal = JointConfig(camera=CameraConfig(estimate_focal_length=True))
+    walls = {}
+    for label, camera, config in (
+        ("without VO", False, None),
+        ("with VO", True, None),
+        ("with VO, focal length estimated", True, focal),
+    ):
+        res, wall, duration = online(path, camera, config)
+        walls[label] = wall
         print("  " + latency_line(label, res.update_s))
         print(
             f"    wall {wall:.1f} s for {duration:.1f} s of drive (front end {res.frontend_s:.1f} s): "
             f"real-time factor {duration / wall:.2f}"
         )
+    ratio = walls["with VO, focal length estimated"] / walls["with VO"]
+    print(f"  the focal length estimated: {ratio:.2f}x the wall time with VO")
 
 
 def bench_growth(path: Path) -> None:
@@ -137,6 +146,7 @@ def bench_memory(path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1.5 / 3 km drives, no demo drive")
+    ap.add_argument("--demo", action="store_true", help="the demo drive only")
     ap.add_argument("--memory-child", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.memory_child is not None:
@@ -145,6 +155,8 @@ def main() -> None:
     short_m, long_m = (1500.0, 3000.0) if args.quick else (3000.0, 6000.0)
     if not args.quick:
         bench_demo()
+    if args.demo:
+        return
     long = long_drive(long_m)
     bench_growth(long)
     bench_scaling(long_drive(short_m), long)
