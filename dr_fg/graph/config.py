@@ -269,6 +269,12 @@ class SmootherConfig(_Frozen):
         description="... a landmark that moved more (the projection factors of a landmark tens of "
         "metres away barely change with it).",
     )
+    relinearize_intrinsics_px: float = Field(
+        0.5,
+        gt=0.0,
+        description="... or camera intrinsics (estimate_focal_length) that moved more, px (0.07 % of "
+        "fx = 686 px).",
+    )
     relinearize_skip: int = Field(
         10,
         ge=1,

@@ -569,10 +569,6 @@ class OnlineSmoother:
             self.values.insert(INTRINSICS, self._intrinsics())
 
 
-# A focal length that moved by this since its linearisation is relinearised (0.07 % of fx = 686 px).
-_RELINEARIZE_INTRINSICS_PX = 0.5
-
-
 def _fixed_lag(cfg: SmootherConfig, factorization: str) -> gtsam.IncrementalFixedLagSmoother:
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(_thresholds(cfg))
@@ -599,7 +595,7 @@ def _thresholds(cfg: SmootherConfig) -> gtsam.ISAM2ThresholdMap:
         ("g", [1e3]),
         ("l", [cfg.relinearize_landmark_m] * 3),
         ("e", [rot, rot, rot, pos, pos, pos]),
-        ("k", [_RELINEARIZE_INTRINSICS_PX] * 5),
+        ("k", [cfg.relinearize_intrinsics_px] * 5),
     ):
         out.insert((symbol, np.array(limit, dtype=float)))
     return out
