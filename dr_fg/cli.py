@@ -192,12 +192,8 @@ def simulate(
 
 
 def _parse_methods(text: str) -> tuple[str, ...]:
-    from dr_fg.pipeline import METHODS
-
-    names = tuple(m.strip() for m in text.split(",") if m.strip())
-    if names == ("all",):
-        return tuple(METHODS)
-    return names
+    """Method names from a comma-separated list (``all`` is resolved against the drive by the run)."""
+    return tuple(m.strip() for m in text.split(",") if m.strip())
 
 
 def config_values(path: Path | None) -> dict:
@@ -228,12 +224,12 @@ def _run(
     from rich.progress import Progress as Bars
 
     from dr_fg.errors import ConfigError
-    from dr_fg.pipeline import METHODS, Pipeline, RunConfig
+    from dr_fg.pipeline import ALL, Pipeline, RunConfig
 
     values = config_values(config_file)
     if methods is not None:
         values["methods"] = methods
-    values.setdefault("methods", tuple(METHODS))
+    values.setdefault("methods", (ALL,))
     if no_vo:
         graph = values.setdefault("graph", {})
         graph.setdefault("camera", {})["enabled"] = False
@@ -296,9 +292,18 @@ def _print_table(metrics: dict) -> None:
         )
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
     diagnostics = metrics.get("diagnostics", {})
-    notes = _mounting_notes(diagnostics) + _focal_notes(diagnostics) + _calibration_notes(metrics)
+    notes = _skipped_notes(metrics) + _mounting_notes(diagnostics) + _focal_notes(diagnostics)
+    notes += _calibration_notes(metrics)
     for line in notes + _timing_notes(metrics) + _gap_notes(metrics):
         console.print(line, markup=False)  # notes name config sections in [brackets]
+
+
+def _skipped_notes(metrics: dict) -> list[str]:
+    """A line per reason for the methods that 'all' left out on this drive."""
+    by_reason: dict[str, list[str]] = {}
+    for name, reason in metrics.get("skipped_methods", {}).items():
+        by_reason.setdefault(reason, []).append(name)
+    return [f"note: not run: {', '.join(names)} ({reason})" for reason, names in by_reason.items()]
 
 
 def _gap_notes(metrics: dict) -> list[str]:
@@ -402,7 +407,10 @@ def run(
     drive: Annotated[Path, typer.Argument(help="Drive folder in the dr-fg/1 format.")],
     method: Annotated[
         str | None,
-        typer.Option(help="Comma-separated method names, or 'all' (default: the config's, else all)."),
+        typer.Option(
+            help="Comma-separated method names, or 'all': every method the drive can run "
+            "(default: the config's, else all)."
+        ),
     ] = None,
     out: Annotated[Path, typer.Option(help="Results root; a timestamped folder is made inside.")] = Path(
         "results"
@@ -430,7 +438,7 @@ def demo(
     typer.echo("preparing the demo drive (generated once, then cached) ...")
     drive = demo_drive()
     typer.echo(f"demo drive: {drive}")
-    _run(drive, _parse_methods("all"), out)
+    _run(drive, None, out)
 
 
 @app.command()

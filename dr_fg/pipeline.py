@@ -45,7 +45,11 @@ class RunConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    methods: tuple[str, ...] = ("vo", "vo+gps", "imu+gps-tc", "vo+gps-tc")
+    methods: tuple[str, ...] = Field(
+        ("vo", "vo+gps", "imu+gps-tc", "vo+gps-tc"),
+        description="Method names, or ('all',): every method the drive can run (resolved when it is "
+        "loaded; without camera images the VO methods are left out, and joint-novo, which is joint then).",
+    )
     initial_position: str = Field(
         "gnss",
         pattern="^(gnss|origin)$",
@@ -83,7 +87,9 @@ class RunConfig(BaseModel):
         except ValidationError as exc:
             faults = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
             raise ConfigError(f"run configuration: {faults}") from None
-        unknown = [m for m in cfg.methods if m not in METHODS]
+        if ALL in cfg.methods and cfg.methods != (ALL,):
+            raise ConfigError(f"methods: '{ALL}' stands alone, got {', '.join(cfg.methods)}")
+        unknown = [m for m in cfg.methods if m not in METHODS and m != ALL]
         if unknown:
             raise ConfigError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(METHODS)}")
         return cfg
@@ -445,6 +451,28 @@ def _method_imu_gps_tc(ctx: RunContext) -> staged.MethodResult:
     )
 
 
+ALL = "all"
+"""The method name that stands for every method the drive can run."""
+
+CAMERA_METHODS = ("vo", "vo+gps", "vo+gps-tc")
+"""Methods that need the drive's camera images (the joint methods run without them)."""
+
+
+def resolve_methods(requested: tuple[str, ...], drive: Drive) -> tuple[tuple[str, ...], dict[str, str]]:
+    """The methods to run on ``drive`` and, for ``('all',)``, those left out with the reason.
+
+    Named methods are returned as given (a VO method on a drive without images then fails with its
+    own error); ``('all',)`` is every method the drive can run.
+    """
+    if requested != (ALL,):
+        return requested, {}
+    if drive.camera is not None:
+        return tuple(METHODS), {}
+    skipped = {m: "the drive has no camera images" for m in CAMERA_METHODS}
+    skipped["joint-novo"] = "without camera images it is joint"
+    return tuple(m for m in METHODS if m not in skipped), skipped
+
+
 METHODS: dict[str, Callable[[RunContext], staged.MethodResult]] = {
     "vo": _method_vo,
     "vo+gps": _method_vo_gps,
@@ -486,20 +514,25 @@ class Pipeline:
         return RunOutput(out_dir, results, metrics, dict(self.timings_s))
 
     def estimate(self, drive: Drive) -> tuple[RunContext, dict[str, staged.MethodResult], dict]:
-        """GNSS products, CAN checks, the configured methods and their evaluation on a loaded drive, with
-        no file I/O: the run's context, each method's result and the metrics ``metrics.json`` holds."""
+        """GNSS products, CAN checks, the configured methods (``all`` resolved against the drive, which
+        leaves ``self.config`` naming the methods run) and their evaluation on a loaded drive, with no
+        file I/O: the run's context, each method's result and the metrics ``metrics.json`` holds."""
         gnss = self._timed(
             "gnss",
             lambda: gnss_products(
                 drive.gnss, drive.ephemerides, drive.origin, velocity_config=self.config.velocity
             ),
         )
+        methods, skipped = resolve_methods(self.config.methods, drive)
+        # from here on the config is the one run: run.toml names the methods that ran
+        self.config = self.config.model_copy(update={"methods": methods})
         units, timing = self._timed("can checks", lambda: can_checks(drive, gnss, self.config))
         applied = applied_can_time_offset(timing, self.config)
         logged_can, drive = drive.can, can_shifted(drive, applied)
         ctx = RunContext(drive, self.config, gnss, self.progress)
-        results = {m: self._timed(m, lambda m=m: METHODS[m](ctx)) for m in self.config.methods}
+        results = {m: self._timed(m, lambda m=m: METHODS[m](ctx)) for m in methods}
         metrics = self._evaluate(ctx, results)
+        metrics["skipped_methods"] = skipped
         metrics["can_timing"] = can_timing_metrics(timing, applied, logged_can)
         metrics["can_gaps"] = can_gap_metrics(drive)
         metrics["can_units"] = can_units_metrics(units)

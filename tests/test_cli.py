@@ -339,3 +339,20 @@ def test_the_table_notes_gaps_in_the_can_log(capsys):
     )
     _print_table({"drive": {"name": "d"}, "methods": {}, "can_gaps": {**gaps, "count": 0}})
     assert "note:" not in capsys.readouterr().out
+
+
+def test_run_without_methods_on_a_drive_without_camera(tmp_path):
+    """The default ('all') on a camera-less drive runs the methods that need no images and says, under
+    the table, which it did not run and why."""
+    drive = tmp_path / "drive"
+    res = dr_fg(
+        "simulate", "--out", str(drive), "--seed", "4", "--length-m", "150", "--no-camera", tmp_path=tmp_path
+    )
+    assert res.returncode == 0, res.stderr
+    res = dr_fg("run", str(drive), "--out", str(tmp_path / "results"), tmp_path=tmp_path)
+    assert res.returncode == 0, res.stderr
+    rows = [line.split("│")[1].strip() for line in res.stdout.splitlines() if line.count("│") == 5]
+    assert rows == ["imu+gps-tc", "joint", "joint-batch"]
+    out = " ".join(res.stdout.split())
+    assert "note: not run: vo, vo+gps, vo+gps-tc (the drive has no camera images)" in out
+    assert "note: not run: joint-novo (without camera images it is joint)" in out

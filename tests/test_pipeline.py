@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -93,6 +94,32 @@ def test_unknown_method_and_missing_camera_are_config_errors(open_sky, tmp_path)
         RunConfig.build(methods=("vo", "kalman"))
     with pytest.raises(ConfigError, match="camera"):
         Pipeline(open_sky, RunConfig.build(methods=("vo",))).run(tmp_path)
+
+
+def test_all_runs_what_a_drive_without_camera_can_and_says_what_it_left_out(open_sky, tmp_path):
+    """'all' on a drive without images: the methods that need no camera run (the run.toml names them),
+    the VO methods and joint-novo (the same graph as joint there) are reported as not run, each with
+    its reason; a named VO method still fails, and 'all' beside other names is refused."""
+    from dr_fg.errors import ConfigError
+    from dr_fg.pipeline import CAMERA_METHODS, METHODS, resolve_methods
+
+    out = Pipeline(open_sky, RunConfig.build(methods=("all",))).run(tmp_path / "all")
+    ran = ("imu+gps-tc", "joint", "joint-batch")
+    assert tuple(out.results) == ran
+    assert tuple(out.metrics["methods"]) == ran
+    assert tomllib.loads((out.out_dir / "run.toml").read_text())["config"]["methods"] == list(ran)
+    skipped = out.metrics["skipped_methods"]
+    assert set(skipped) == {*CAMERA_METHODS, "joint-novo"}
+    assert all("camera" in reason for reason in skipped.values())
+    assert set(ran) | set(skipped) == set(METHODS)
+    for name in ran:
+        assert (out.out_dir / f"trajectory_{name}.tum").is_file()
+    # on a drive with images 'all' is every method; names are kept as given
+    drive = load_drive(open_sky)
+    assert resolve_methods(("all",), replace(drive, camera=object())) == (tuple(METHODS), {})
+    assert resolve_methods(("vo", "joint"), drive) == (("vo", "joint"), {})
+    with pytest.raises(ConfigError, match="stands alone"):
+        RunConfig.build(methods=("all", "vo"))
 
 
 def test_calibration_before_its_first_estimate(open_sky):
