@@ -274,7 +274,12 @@ def _print_table(metrics: dict) -> None:
     table = Table(title=f"drive {metrics['drive']['name']}")
     for col in ("method", "error / 100 m [m]", "final error [m]", "heading RMS [deg]"):
         table.add_column(col, justify="right" if col != "method" else "left")
-    for name, m in metrics.get("methods", {}).items():
+    scored = metrics.get("methods", {})
+    for name in metrics.get("diagnostics", scored):  # every method that ran, scored or not
+        m = scored.get(name)
+        if m is None:
+            table.add_row(name, "no reference", "", "")
+            continue
         if "error" in m:
             table.add_row(name, m["error"], "", "")
             continue
@@ -292,10 +297,21 @@ def _print_table(metrics: dict) -> None:
         )
         console.print(f"heading availability ({source}) by visible satellites: {cells}")
     diagnostics = metrics.get("diagnostics", {})
-    notes = _skipped_notes(metrics) + _mounting_notes(diagnostics) + _focal_notes(diagnostics)
+    notes = _reference_notes(metrics) + _skipped_notes(metrics) + _mounting_notes(diagnostics)
+    notes += _focal_notes(diagnostics)
     notes += _calibration_notes(metrics)
     for line in notes + _timing_notes(metrics) + _gap_notes(metrics):
         console.print(line, markup=False)  # notes name config sections in [brackets]
+
+
+def _reference_notes(metrics: dict) -> list[str]:
+    """A line when methods ran on a drive without reference.csv (nothing to score them against)."""
+    if not metrics.get("diagnostics") or "reference_path_length_m" in metrics["drive"]:
+        return []
+    return [
+        "note: the drive has no reference.csv: the trajectories are written, not scored "
+        "(dr-fg evaluate scores TUM files against a drive that has one)"
+    ]
 
 
 def _skipped_notes(metrics: dict) -> list[str]:

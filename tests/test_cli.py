@@ -231,12 +231,16 @@ def test_run_takes_a_config_file_and_the_no_vo_ablation(tmp_path):
     assert len(lines) == 1 and str(cfg) in lines[0] and "lag_s" in lines[0], res.stderr
 
 
+SCORED_DRIVE = {"name": "d", "reference_path_length_m": 500.0}
+"""A drive with a reference: the table's notes then say nothing of scoring."""
+
+
 @pytest.mark.parametrize(("change_pct", "noted"), [(-0.55, True), (0.3, True), (0.23, False), (None, False)])
 def test_the_table_notes_an_estimated_focal_length(capsys, change_pct, noted):
     found = {} if change_pct is None else {"focal_length_change_pct": [change_pct, change_pct]}
     found |= {"fx_px": 682.4, "fy_px": 682.5} if found else {}
     diagnostics = {"joint": {"n_blocks": 3}, "joint-batch": found}
-    _print_table({"drive": {"name": "d"}, "methods": {}, "diagnostics": diagnostics})
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "diagnostics": diagnostics})
     out = " ".join(capsys.readouterr().out.split())  # the console wraps long lines
     assert ("note: " in out) is noted
     if noted:
@@ -252,7 +256,7 @@ def test_the_table_notes_an_estimated_camera_mounting(capsys, estimator, yaw_deg
         found = {"mounting_rotation_change_deg": 1.03, "mounting_yaw_change_deg": yaw_deg}
     quiet = {"mounting_rotation_change_deg": 0.03, "mounting_yaw_change_deg": 0.01}
     diagnostics = {"joint": quiet, "vo": quiet, "imu+gps-tc": {"n_blocks": 40}} | {estimator: found}
-    metrics = {"drive": {"name": "d"}, "methods": {}, "diagnostics": diagnostics}
+    metrics = {"drive": SCORED_DRIVE, "methods": {}, "diagnostics": diagnostics}
     _print_table(metrics)
     out = " ".join(capsys.readouterr().out.split())  # the console wraps long lines
     assert ("note: " in out) is noted
@@ -341,9 +345,9 @@ def test_the_table_notes_gaps_in_the_can_log(capsys):
     assert "note:" not in capsys.readouterr().out
 
 
-def test_run_without_methods_on_a_drive_without_camera(tmp_path):
+def test_run_on_a_drive_without_camera_or_reference(tmp_path):
     """The default ('all') on a camera-less drive runs the methods that need no images and says, under
-    the table, which it did not run and why."""
+    the table, which it did not run and why; without reference.csv the methods are listed unscored."""
     drive = tmp_path / "drive"
     res = dr_fg(
         "simulate", "--out", str(drive), "--seed", "4", "--length-m", "150", "--no-camera", tmp_path=tmp_path
@@ -356,3 +360,13 @@ def test_run_without_methods_on_a_drive_without_camera(tmp_path):
     out = " ".join(res.stdout.split())
     assert "note: not run: vo, vo+gps, vo+gps-tc (the drive has no camera images)" in out
     assert "note: not run: joint-novo (without camera images it is joint)" in out
+
+    # without reference.csv the methods are still listed, unscored, and the table says why
+    (drive / "reference.csv").unlink()
+    res = dr_fg("run", str(drive), "--method", "imu+gps-tc", "--out", str(tmp_path / "r2"), tmp_path=tmp_path)
+    assert res.returncode == 0, res.stderr
+    rows = [line.split("│")[1:3] for line in res.stdout.splitlines() if line.count("│") == 5]
+    assert [(a.strip(), b.strip()) for a, b in rows] == [("imu+gps-tc", "no reference")]
+    assert "note: the drive has no reference.csv: the trajectories are written, not scored" in " ".join(
+        res.stdout.split()
+    )
