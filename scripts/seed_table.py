@@ -6,8 +6,11 @@ heading RMS per method and seed, their means, ``joint / vo+gps-tc`` and ``vo+gps
 and the TC heading's availability on the epochs with 1-3 visible satellites.
 
     python scripts/seed_table.py --seeds 0,1,2,3,4 [--drives DIR] [--out DIR] [--config FILE.toml]
+        [--camera-focal-errors E0,E1,...]
 
 ``--config`` takes run settings as ``dr-fg run --config`` does (RunConfig fields in TOML).
+``--camera-focal-errors`` gives each seed's drive a focal length off in ``dataset.toml`` (as
+``dr-fg simulate --camera-focal-error``; one fraction per seed): the same images, a miscalibrated camera.
 """
 
 from __future__ import annotations
@@ -26,10 +29,11 @@ from dr_fg.sim import simulate
 CAMERA_SCALE = 0.5
 
 
-def drive_for(scenario: str, seed: int, folder: Path) -> Path:
-    path = folder / f"{scenario}-seed{seed}"
+def drive_for(scenario: str, seed: int, folder: Path, focal_error: float = 0.0) -> Path:
+    name = f"{scenario}-seed{seed}" + (f"-focal{focal_error:+.6f}" if focal_error else "")
+    path = folder / name
     if not (path / "dataset.toml").exists():
-        simulate(scenario, path, seed=seed, camera_scale=CAMERA_SCALE)
+        simulate(scenario, path, seed=seed, camera_scale=CAMERA_SCALE, camera_focal_error=focal_error)
     return path
 
 
@@ -48,8 +52,16 @@ def main() -> None:
     ap.add_argument("--drives", type=Path, default=cache_dir() / "seed-table", help="simulated drives")
     ap.add_argument("--out", type=Path, default=None, help="results folders (default: a temporary one)")
     ap.add_argument("--config", type=Path, default=None, help="run settings (TOML), as dr-fg run --config")
+    ap.add_argument(
+        "--camera-focal-errors", default=None, help="comma-separated focal-length errors, one per seed"
+    )
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
+    focal = [0.0] * len(seeds)
+    if args.camera_focal_errors is not None:
+        focal = [float(e) for e in args.camera_focal_errors.split(",")]
+        if len(focal) != len(seeds):
+            ap.error(f"--camera-focal-errors gives {len(focal)} values for {len(seeds)} seeds")
     methods = tuple(METHODS)
     settings = {**config_values(args.config), "methods": methods}
     out_root = args.out or Path(tempfile.mkdtemp(prefix="dr-fg-seeds-"))
@@ -57,7 +69,7 @@ def main() -> None:
     head = np.full_like(err, np.nan)
     avail = np.full(len(seeds), np.nan)
     for i, seed in enumerate(seeds):
-        path = drive_for(args.scenario, seed, args.drives)
+        path = drive_for(args.scenario, seed, args.drives, focal[i])
         run = Pipeline(path, RunConfig.build(**settings)).run(out_root / f"seed{seed}")
         for j, m in enumerate(methods):
             err[i, j] = run.metrics["methods"][m]["error_per_100m_m"]
@@ -82,7 +94,11 @@ def main() -> None:
     print("| mean | " + " | ".join(cells) + f" | {r1:.2f} | {r2:.2f} | {np.nanmean(avail):.0%} |")
 
     j, tc, b, conv = col["joint"], col["vo+gps-tc"], col["joint-batch"], col["vo+gps"]
+    staged = [col[m] for m in ("vo", "vo+gps", "imu+gps-tc", "vo+gps-tc")]
     checks = {
+        "vo+gps-tc < imu+gps-tc < vo+gps": (err[:, tc] < err[:, col["imu+gps-tc"]])
+        & (err[:, col["imu+gps-tc"]] < err[:, conv]),
+        "vo worst on heading (staged methods)": head[:, col["vo"]] >= head[:, staged].max(1),
         "vo+gps-tc <= vo+gps": err[:, tc] <= err[:, conv],
         "vo+gps-tc <= 0.5 x vo+gps": err[:, tc] <= 0.5 * err[:, conv],
         "joint <= 0.8 x vo+gps-tc": err[:, j] <= 0.8 * err[:, tc],
