@@ -1,0 +1,61 @@
+"""The library's ``imu+gps-tc`` against the minimal one written from the paper alone, on finished runs.
+
+For each run folder (written by ``dr-fg run`` with ``imu+gps-tc``), the minimal implementation of
+``tests/minimal_imu_gps_tc.py`` runs on the drive its run.toml names, from the same start (the receiver
+track's first fix), and both are scored against the drive's reference the way ``dr-fg evaluate``
+scores: error per 100 m [m] (heading RMS [deg]).
+
+    python scripts/minimal_crosscheck.py RUN_DIR [RUN_DIR ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from dr_fg.errors import DataError, DrFgError
+from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
+from dr_fg.io import load_drive
+from dr_fg.io.results_reader import read_results
+from dr_fg.products import gnss_products
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from minimal_imu_gps_tc import minimal_imu_gps_tc  # noqa: E402  (the independent reference lives in tests/)
+
+METHOD = "imu+gps-tc"
+
+
+def compare(run_dir: Path) -> tuple[dict, dict]:
+    """(library's scores, minimal implementation's scores) on one run's drive."""
+    res = read_results(run_dir)
+    if res.drive_path is None or METHOD not in res.trajectories:
+        raise DataError(f"needs a [drive] path in run.toml and trajectory_{METHOD}.tum", run_dir)
+    drive = load_drive(res.drive_path)
+    if drive.reference is None:
+        raise DataError("the drive has no reference.csv to score against", res.drive_path)
+    ref = reference_trajectory(drive.reference)
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin))
+    return evaluate_trajectory(res.trajectories[METHOD], ref), evaluate_trajectory(minimal, ref)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", type=Path, nargs="+", help="run folders written by dr-fg run")
+    args = ap.parse_args()
+    print("| run | library | minimal |\n|---|---|---|")
+    worse = 0
+    for run in args.runs:
+        try:
+            ours, theirs = compare(run)
+        except DrFgError as err:
+            raise SystemExit(f"error: {err}") from None
+        cells = [f"{m['error_per_100m_m']:.3f} ({m['heading_rms_deg']:.2f})" for m in (ours, theirs)]
+        print(f"| {run} | {cells[0]} | {cells[1]} |")
+        worse += ours["error_per_100m_m"] > theirs["error_per_100m_m"]
+    print(f"\nlibrary worse than the minimal implementation on {worse} of {len(args.runs)} run(s)")
+
+
+if __name__ == "__main__":
+    main()
