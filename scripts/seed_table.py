@@ -59,7 +59,10 @@ def main() -> None:
     seeds = [int(s) for s in args.seeds.split(",")]
     focal = [0.0] * len(seeds)
     if args.camera_focal_errors is not None:
-        focal = [float(e) for e in args.camera_focal_errors.split(",")]
+        try:
+            focal = [float(e) for e in args.camera_focal_errors.split(",")]
+        except ValueError:
+            ap.error(f"--camera-focal-errors takes comma-separated numbers, not {args.camera_focal_errors!r}")
         if len(focal) != len(seeds):
             ap.error(f"--camera-focal-errors gives {len(focal)} values for {len(seeds)} seeds")
     methods = tuple(METHODS)
