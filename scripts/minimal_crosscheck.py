@@ -26,8 +26,9 @@ from minimal_imu_gps_tc import minimal_imu_gps_tc  # noqa: E402  (the independen
 METHOD = "imu+gps-tc"
 
 
-def compare(run_dir: Path) -> tuple[dict, dict]:
-    """(library's scores, minimal implementation's scores) on one run's drive."""
+def compare(run_dir: Path) -> tuple[dict, dict | None]:
+    """(library's scores, minimal implementation's scores) on one run's drive; None for the minimal
+    one when it accepted no TC heading."""
     res = read_results(run_dir)
     if res.drive_path is None or METHOD not in res.trajectories:
         raise DataError(f"needs a [drive] path in run.toml and trajectory_{METHOD}.tum", run_dir)
@@ -36,8 +37,18 @@ def compare(run_dir: Path) -> tuple[dict, dict]:
         raise DataError("the drive has no reference.csv to score against", res.drive_path)
     ref = reference_trajectory(drive.reference)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
-    minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin))
-    return evaluate_trajectory(res.trajectories[METHOD], ref), evaluate_trajectory(minimal, ref)
+    ours = evaluate_trajectory(res.trajectories[METHOD], ref)
+    try:
+        minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin))
+    except ValueError:  # it accepted no TC heading: nothing to score
+        return ours, None
+    return ours, evaluate_trajectory(minimal, ref)
+
+
+def _cell(scores: dict | None) -> str:
+    if scores is None:
+        return "no TC heading accepted"
+    return f"{scores['error_per_100m_m']:.3f} ({scores['heading_rms_deg']:.2f})"
 
 
 def main() -> None:
@@ -51,9 +62,9 @@ def main() -> None:
             ours, theirs = compare(run)
         except DrFgError as err:
             raise SystemExit(f"error: {err}") from None
-        cells = [f"{m['error_per_100m_m']:.3f} ({m['heading_rms_deg']:.2f})" for m in (ours, theirs)]
+        cells = [_cell(m) for m in (ours, theirs)]
         print(f"| {run} | {cells[0]} | {cells[1]} |")
-        worse += ours["error_per_100m_m"] > theirs["error_per_100m_m"]
+        worse += theirs is not None and ours["error_per_100m_m"] > theirs["error_per_100m_m"]
     print(f"\nlibrary worse than the minimal implementation on {worse} of {len(args.runs)} run(s)")
 
 

@@ -147,6 +147,8 @@ def corrected_dead_reckoning(drive, gnss, scale, bias, heading, p0_enu_m):
     offsets = np.full(block.max() + 1, np.nan)
     for b in np.unique(fix_block):
         offsets[b] = np.angle(np.mean(np.exp(1j * offset_at_fix[fix_block == b])))
+    if not np.isfinite(offsets).any():
+        raise ValueError("the minimal implementation accepted no TC heading on this drive")
     first = np.flatnonzero(np.isfinite(offsets))[0]
     offsets[:first] = offsets[first]
     for b in range(1, offsets.size):  # a block without a heading keeps the last offset
