@@ -291,7 +291,7 @@ def calibrate(drive: Drive, gnss: GnssProducts, config: RunConfig) -> Calibratio
     try:
         scale_fit = fit_wheel_scale(can.t_s, can.wheel_speed_mps, v.t_gps_s, speed, config=config.wheel_scale)
         min_n = config.wheel_scale.innovation_min_samples
-        start = _start_value(config, scale_fit.scale_online, scale_fit.n_used_online, min_n, 1.0)
+        start = _start_value(config, scale_fit.scale_in_force, scale_fit.n_used_online, min_n, 1.0)
         scale = scale_fit.scale_at(can.t_s, start)
         diagnostics["wheel_scale"] = float(scale_fit.scale)
         diagnostics["wheel_scale_samples"] = scale_fit.n_used

@@ -161,7 +161,7 @@ def test_calibration_before_its_first_estimate(open_sky):
         return online[i]
 
     n = config.wheel_scale.innovation_min_samples
-    expected = nth_estimate(scale_fit.scale_online, scale_fit.n_used_online, n)
+    expected = nth_estimate(scale_fit.scale_in_force, scale_fit.n_used_online, n)
     np.testing.assert_array_equal(held.wheel_scale[:first], expected)
     np.testing.assert_array_equal(held.wheel_scale[first:], causal.wheel_scale[first:])
     b = np.flatnonzero(causal.gyro_bias_radps != 0.0)[0]

@@ -56,6 +56,12 @@ class WheelScaleConfig(StagedConfig):
     max_innovation_mps: float = Field(0.3, gt=0.0)
     innovation_passes: int = Field(3, ge=0)
     innovation_min_samples: int = Field(10, ge=1)
+    # An online estimate comes into force once its references span this many distinct whole seconds:
+    # those of one short burst share one error (simulated seed 24: eight in 0.45 s, one satellite set,
+    # 0.10-0.22 m/s high, held the scale 4-7 % high for 16 s). 1 (the default): in force from the first
+    # reference. Where the references never span that many seconds, each estimate is in force as it
+    # comes. Measured in README (the wheel scale's reference seconds).
+    min_reference_seconds: int = Field(1, ge=1)
 
 
 @dataclass(frozen=True)
@@ -66,7 +72,10 @@ class WheelScaleFit(ScreenedFit):
     screening's ``accepted`` is what the last fit kept). The online arrays are at the reference times
     ``t_s``: the fit over the samples at or before each time that passed the screening, less those that
     fit puts more than ``max_innovation_mps`` off (NaN before the first accepted sample; ``sigma_online``
-    needs two; ``n_used_online`` counts what each fit kept).
+    needs two; ``n_used_online`` counts what each fit kept). ``n_seconds_online`` counts the distinct
+    whole seconds (from the first reference time) of the samples that passed the screening so far; an
+    estimate is in force (``scale_in_force``, NaN before) from the first time that count reaches
+    ``min_reference_seconds``; where it never does, every estimate is in force as it comes.
     """
 
     scale: float
@@ -77,11 +86,20 @@ class WheelScaleFit(ScreenedFit):
     scale_online: np.ndarray
     sigma_online: np.ndarray
     n_used_online: np.ndarray
+    n_seconds_online: np.ndarray
+    min_reference_seconds: int
+
+    @property
+    def scale_in_force(self) -> np.ndarray:
+        """(R,) the online scale from the time it rests on ``min_reference_seconds`` seconds of
+        references on, NaN before (the online scale itself where it never does)."""
+        in_force = np.maximum.accumulate(self.n_seconds_online >= self.min_reference_seconds)
+        return np.where(in_force, self.scale_online, np.nan) if in_force.any() else self.scale_online
 
     def scale_at(self, t_s, default: float = 1.0) -> np.ndarray:
         """The online scale in force at times ``t_s`` (latest estimate at or before), ``default`` before
-        the first accepted sample."""
-        return online_at(self.t_s, self.scale_online, t_s, default)
+        the first estimate in force."""
+        return online_at(self.t_s, self.scale_in_force, t_s, default)
 
 
 def _online_scale(w: np.ndarray, ref: np.ndarray, accepted: np.ndarray, min_samples: int, max_dev: float):
@@ -150,6 +168,7 @@ def fit_wheel_scale(
     scale, sigma, n, kept = _online_scale(
         w, ref, scr.accepted, cfg.innovation_min_samples, cfg.max_innovation_mps
     )
+    seconds = _distinct_seconds(rt, scr.accepted)
     scr = replace(scr, accepted=kept)  # what the history check dropped counts as turned away
     res = (ref - scale[-1] * w)[kept]
     return WheelScaleFit(
@@ -161,4 +180,17 @@ def fit_wheel_scale(
         scale_online=scale,
         sigma_online=sigma,
         n_used_online=n,
+        n_seconds_online=seconds,
+        min_reference_seconds=cfg.min_reference_seconds,
     )
+
+
+def _distinct_seconds(t_s: np.ndarray, accepted: np.ndarray) -> np.ndarray:
+    """(R,) how many distinct whole seconds, counted from ``t_s[0]``, the accepted samples up to each
+    one fall in."""
+    second = np.floor(t_s - t_s[0]).astype(np.int64)
+    first_in_second = np.zeros(t_s.size, dtype=bool)
+    idx = np.flatnonzero(accepted)
+    _, first = np.unique(second[idx], return_index=True)  # the earliest accepted sample of each second
+    first_in_second[idx[first]] = True
+    return np.cumsum(first_in_second)
