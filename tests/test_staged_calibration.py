@@ -476,7 +476,7 @@ def test_a_burst_of_references_does_not_set_the_scale_alone():
     in_force = np.flatnonzero(np.isfinite(fit.scale_in_force))[0]
     assert ref_t[in_force] == pytest.approx(np.min(ref_t[acc & (ref_t >= 41.0)]))
     upto = acc & (np.arange(ref_t.size) <= in_force)
-    direct = np.sum(3.0 * ref[upto]) / np.sum(np.full(upto.sum(), 9.0))
+    direct = np.sum(3.0 * ref[upto]) / (9.0 * upto.sum())  # sum(w y) / sum(w^2), w = 3 m/s
     assert fit.scale_in_force[in_force] == pytest.approx(direct, rel=1e-12)
     assert abs(direct - 1.024) < 0.01
     between = np.array([20.0, 30.0, 40.9])
@@ -489,7 +489,8 @@ def test_a_burst_of_references_does_not_set_the_scale_alone():
 def test_references_that_never_span_enough_seconds_are_taken_as_they_come():
     """A drive whose references span fewer than min_reference_seconds seconds keeps its estimates in
     force as they come (simulated seed 9 has eight seconds of references; held back until ten, its
-    scale stayed 1, 2.4 % off, and every staged method went from 0.19 to 2.3 m per 100 m)."""
+    scale stayed 1, 2.4 % off: imu+gps-tc went from 0.188 to 2.321 m per 100 m, the other staged
+    methods to 2.3-2.6)."""
     t = np.arange(0.0, 60.0, 0.0125)
     wheel = np.full(t.size, 8.0)
     ref_t = np.round(np.arange(0.0, 60.0, 0.05), 2)
