@@ -155,19 +155,20 @@ def test_calibration_before_its_first_estimate(open_sky):
         config=config.gyro_bias,
     )
 
-    def nth_estimate(online: np.ndarray, n_used: np.ndarray, n: int) -> float:
+    def nth_estimate(online: np.ndarray, n_used: np.ndarray, n: int, every: np.ndarray) -> float:
         i = np.flatnonzero(np.isfinite(online) & (n_used >= n))[0]
-        assert i > np.flatnonzero(np.isfinite(online))[0]  # a later estimate than the first
+        assert i > np.flatnonzero(np.isfinite(every))[0]  # a later estimate than the first
         return online[i]
 
     n = config.wheel_scale.innovation_min_samples
-    expected = nth_estimate(scale_fit.scale_in_force, scale_fit.n_used_online, n)
+    # the scale: the first in force (its references span min_reference_seconds), not the first made
+    expected = nth_estimate(scale_fit.scale_in_force, scale_fit.n_used_online, n, scale_fit.scale_online)
     np.testing.assert_array_equal(held.wheel_scale[:first], expected)
     np.testing.assert_array_equal(held.wheel_scale[first:], causal.wheel_scale[first:])
     b = np.flatnonzero(causal.gyro_bias_radps != 0.0)[0]
     assert np.all(causal.gyro_bias_radps[:b] == 0.0)
     n = config.gyro_bias.innovation_min_samples
-    expected = nth_estimate(bias_fit.bias_online, bias_fit.n_used_online, n)
+    expected = nth_estimate(bias_fit.bias_online, bias_fit.n_used_online, n, bias_fit.bias_online)
     np.testing.assert_array_equal(held.gyro_bias_radps[:b], expected)
     np.testing.assert_array_equal(held.gyro_bias_radps[b:], causal.gyro_bias_radps[b:])
 

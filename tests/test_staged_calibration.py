@@ -458,8 +458,8 @@ def test_fading_cumsum_equals_the_direct_weighted_sums():
 def test_a_burst_of_references_does_not_set_the_scale_alone():
     """Eight references in half a second share one error (simulated seed 24: eight such, 7-10 % high at
     2-3 m/s, held the scale 4-7 % high for 16 s and put the first 100 m 3.7 m long). With
-    min_reference_seconds = 10 the scale comes into force only once its references span ten distinct
-    seconds; until then the default holds. The estimate that then comes into force is the
+    min_reference_seconds = 10 (the default) the scale comes into force only once its references span
+    ten distinct seconds; until then scale_at's default holds. The estimate that then comes into force is the
     least-squares fit over every sample so far, burst included (independent formula)."""
     t = np.arange(0.0, 60.0, 0.0125)
     wheel = np.full(t.size, 3.0)
@@ -469,7 +469,8 @@ def test_a_burst_of_references_does_not_set_the_scale_alone():
     ref[burst] = 3.0 * 1.096  # 0.29 m/s high: under the history check's 0.3 m/s
     good = ref_t >= 33.45
     ref[good] = 3.0 * 1.024
-    fit = fit_wheel_scale(t, wheel, ref_t, ref, config=WheelScaleConfig(min_reference_seconds=10))
+    fit = fit_wheel_scale(t, wheel, ref_t, ref)
+    assert fit.min_reference_seconds == 10  # the default
     acc = fit.screening.accepted
     assert acc[burst].sum() >= 6  # the variation test takes only the first samples of each stretch
     # one second from the burst, then nine of good references: in force at the first sample of 42 s
@@ -481,8 +482,8 @@ def test_a_burst_of_references_does_not_set_the_scale_alone():
     assert abs(direct - 1.024) < 0.01
     between = np.array([20.0, 30.0, 40.9])
     np.testing.assert_array_equal(fit.scale_at(between), 1.0)
-    # in force from the first reference (the default), the burst alone sets it
-    early = fit_wheel_scale(t, wheel, ref_t, ref)
+    # in force from the first reference, the burst alone sets it
+    early = fit_wheel_scale(t, wheel, ref_t, ref, config=WheelScaleConfig(min_reference_seconds=1))
     assert early.scale_at([20.0])[0] == pytest.approx(1.096, abs=1e-9)
 
 
@@ -495,9 +496,9 @@ def test_references_that_never_span_enough_seconds_are_taken_as_they_come():
     wheel = np.full(t.size, 8.0)
     ref_t = np.round(np.arange(0.0, 60.0, 0.05), 2)
     ref = np.where((ref_t >= 20.0) & (ref_t < 25.0), 8.0 * 0.976, np.nan)
-    fit = fit_wheel_scale(t, wheel, ref_t, ref, config=WheelScaleConfig(min_reference_seconds=10))
+    fit = fit_wheel_scale(t, wheel, ref_t, ref)
     assert fit.n_seconds_online[-1] == 5
-    as_they_come = fit_wheel_scale(t, wheel, ref_t, ref)
+    as_they_come = fit_wheel_scale(t, wheel, ref_t, ref, config=WheelScaleConfig(min_reference_seconds=1))
     probe = np.array([10.0, 21.0, 40.0])
     np.testing.assert_array_equal(fit.scale_at(probe), as_they_come.scale_at(probe))
     assert fit.scale_at([40.0])[0] == pytest.approx(0.976, abs=1e-12)

@@ -73,7 +73,9 @@ def staged(drive):
     d, g = drive, drive["gnss"]
     scale = fit_wheel_scale(d["t_can"], d["wheel"], g.t_gps_s, d["conv_speed"])
     bias = fit_gyro_bias(d["t_can"], d["gyro"], g.t_gps_s, d["conv_heading"], ref_speed_mps=d["conv_speed"])
-    speed = scale.scale_at(g.t_gps_s) * np.interp(g.t_gps_s, d["t_can"], d["wheel"])
+    # before an estimate is in force, the first one holds (as a run's start value, RunConfig's default)
+    start = scale.scale_in_force[np.isfinite(scale.scale_in_force)][0]
+    speed = scale.scale_at(g.t_gps_s, start) * np.interp(g.t_gps_s, d["t_can"], d["wheel"])
     calibration = dict(
         bias_radps=bias.bias_at(d["t_can"]), gyro_scale_correction=bias.scale_correction_at(d["t_can"])
     )
@@ -92,12 +94,12 @@ def staged(drive):
             tc,
             p0_enu_m=p0,
             yaw0_rad=d["truth"].yaw0_rad,
-            scale=scale.scale_at(d["t_can"]),
+            scale=scale.scale_at(d["t_can"], start),
             **calibration,
         ),
         "vo+gps-tc": vo_gps_tc(d["vo"], tc, p0_enu_m=p0, yaw0_rad=yaw0),
     }
-    return dict(scale=scale, bias=bias, tc=tc, conv=conv, yaw0=yaw0, runs=runs)
+    return dict(scale=scale, scale_start=start, bias=bias, tc=tc, conv=conv, yaw0=yaw0, runs=runs)
 
 
 def test_calibration_from_conventional_fixes(staged):
@@ -188,14 +190,14 @@ def test_methods_rank_as_in_the_paper(drive, staged):
 
 
 def test_the_smoothed_correction_betters_both_tc_methods(drive, staged):
-    """The same drive with the block offsets smoothed as a random walk (measured: imu+gps-tc 0.158 ->
-    0.132, vo+gps-tc 0.109 -> 0.085 m per 100 m). The VO drifts 4.8 deg/min, and the walk found for it
+    """The same drive with the block offsets smoothed as a random walk (measured: imu+gps-tc 0.160 ->
+    0.130, vo+gps-tc 0.116 -> 0.088 m per 100 m). The VO drifts 4.8 deg/min, and the walk found for it
     is faster than the dead reckoning's."""
     d, st = drive, staged
     smoothed = CorrectionConfig(offset="smoothed")
     p0 = d["true_traj"].p_enu_m[0]
     calibration = dict(
-        scale=st["scale"].scale_at(d["t_can"]),
+        scale=st["scale"].scale_at(d["t_can"], st["scale_start"]),
         bias_radps=st["bias"].bias_at(d["t_can"]),
         gyro_scale_correction=st["bias"].scale_correction_at(d["t_can"]),
     )

@@ -58,10 +58,11 @@ class WheelScaleConfig(StagedConfig):
     innovation_min_samples: int = Field(10, ge=1)
     # An online estimate comes into force once its references span this many distinct whole seconds:
     # those of one short burst share one error (simulated seed 24: eight in 0.45 s, one satellite set,
-    # 0.10-0.22 m/s high, held the scale 4-7 % high for 16 s). 1 (the default): in force from the first
-    # reference. Where the references of the whole drive never span that many seconds, each estimate
-    # is in force as it comes. Measured in README ("Ten more drives", seed 24).
-    min_reference_seconds: int = Field(1, ge=1)
+    # 0.10-0.22 m/s high, held the scale 4-7 % high for 16 s). 1: in force from the first reference.
+    # Where the references of the whole drive never span that many seconds, each estimate is in force
+    # as it comes. 10 over 1 on 50 camera-less seeds: imu+gps-tc 0.278 -> 0.228 m per 100 m (README,
+    # "Ten more drives").
+    min_reference_seconds: int = Field(10, ge=1)
 
 
 @dataclass(frozen=True)
