@@ -36,9 +36,9 @@ def test_the_minimal_implementation_is_a_fair_one(drive_and_run):
 
 
 def test_imu_gps_tc_is_no_worse_than_the_minimal_implementation(drive_and_run):
-    """Seed 0 (measured): library 0.071 m per 100 m (0.09 deg heading RMS), minimal 0.240 (0.30); seed
-    8: 0.244 (0.31) against 0.270 (0.33). The minimal one accepts TC headings that the library's
-    ambiguity, sigma and reliability tests refuse."""
+    """Seed 0 (measured): library 0.074 m per 100 m (0.09 deg heading RMS), minimal 0.240 (0.30); seed
+    8: 0.264 (0.30) against 0.270 (0.33); with the 2 s TC window the library's seed 8 is 0.303. The
+    minimal one accepts TC headings that the library's ambiguity, sigma and reliability tests refuse."""
     path, run = drive_and_run
     drive = load_drive(path)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)

@@ -106,9 +106,11 @@ class TcReason(IntEnum):
 class TcHeadingConfig(StagedConfig):
     """Settings of the TC heading estimator (angles in degrees, as a user writes them)."""
 
-    # 3 s rather than the paper's 2 s: over simulated Shinjuku seeds 0-9, 2 s gave imu+gps-tc 0.182 m
-    # per 100 m on average against 0.162 (worse on 8 of 10) and vo+gps-tc 0.196 against 0.187 (7 of
-    # 10), with TC availability at 1-3 visible satellites 50 % against 55 % (README, Methods).
+    # 3 s rather than the paper's 2 s: over simulated Shinjuku seeds 0-9, 2 s gives imu+gps-tc 0.184 m
+    # per 100 m on average against 0.164 (worse on 8 of 10) and vo+gps-tc 0.197 against 0.187 (7 of
+    # 10), with TC availability at 1-3 visible satellites 50 % against 55 %. Seeds it was not chosen
+    # on favour 2 s, but with 2 s seed 8's imu+gps-tc falls behind the minimal implementation of
+    # tests/test_staged_crosscheck.py (README, Methods).
     window_s: float = Field(3.0, gt=0.0)
     window_epochs: int | None = Field(None, ge=1)  # overrides window_s when set
     min_measurements: int = Field(3, ge=3)
