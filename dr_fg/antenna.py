@@ -6,7 +6,7 @@ body origin (the rear-axle centre, where the car does not slip sideways). With t
 body frame at ``(V - omega l_y, omega l_x)``: its course differs from the body heading by
 ``beta = atan2(omega l_x, V - omega l_y)``. A roof antenna 1.3 m ahead of the rear axle, in a 0.3 rad/s
 turn at 5 m/s, travels 4.5 deg off the body heading (simulated Shinjuku seed 0 with that antenna:
-``imu+gps-tc`` 0.286 m per 100 m without this model, 0.071 with it, as with the antenna over the
+``imu+gps-tc`` 0.327 m per 100 m without this model, 0.078 with it, 0.074 with the antenna over the
 axle). Pitch and roll rates are not modelled (a car's are small), so ``l_z`` does not enter.
 """
 

@@ -3,7 +3,7 @@
 The data format asks for every time stamp in GPS time, but the bus and a logger's clock often delay the
 car's signals by tens of milliseconds, and in a turn a late yaw rate turns the gyro heading late (20 ms
 at 0.3 rad/s is 0.34 deg). On the simulated Shinjuku drive (seed 0) CAN stamps 20 ms late took
-``imu+gps-tc`` from 0.071 to 0.302 m per 100 m and ``joint-novo`` from 0.042 to 0.208.
+``imu+gps-tc`` from 0.074 to 0.353 m per 100 m and ``joint-novo`` from 0.042 to 0.208.
 
 Each turn (the yaw rate above ``turn_rate_radps``, runs less than ``merge_gap_s`` apart joined) with the
 reference headings of its ``pad_s`` either side is one estimate. With ``H`` the integrated measured yaw

@@ -36,8 +36,9 @@ def test_the_simulator_writes_the_lever_arm_and_checks_it(drive):
 
 
 def test_staged_and_joint_methods_model_the_antenna(drive, tmp_path):
-    """Seed 2 (measured): imu+gps-tc 0.137 m per 100 m and joint-novo 0.085 (the antenna over the axle:
-    0.125 and 0.072). Before the antenna was modelled in the staged method imu+gps-tc was 0.295; with the
+    """Seed 2 (measured): imu+gps-tc 0.122 m per 100 m and joint-novo 0.085 (the antenna over the axle:
+    0.119 and 0.072; told it sits over the axle, 0.280). Before the antenna was modelled in the staged
+    method imu+gps-tc was 0.295 (each wheel-scale estimate then in force from the first reference); with the
     raw yaw rate (its bias 0.59 deg/s) in the graph's lever-arm term joint-novo was 0.205."""
     run = Pipeline(drive, RunConfig.build(methods=("imu+gps-tc", "joint-novo"))).run(tmp_path / "a")
     errors = {m: v["error_per_100m_m"] for m, v in run.metrics["methods"].items()}

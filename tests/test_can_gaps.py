@@ -31,9 +31,10 @@ def test_gaps_are_the_spacings_beyond_five_periods_and_at_least_a_tenth_of_a_sec
 
 def test_a_run_reports_a_gap_in_a_turn_and_the_graph_holds_loosely_across_it(tmp_path):
     """The demo course without camera, 3 s of CAN cut out of its first turn: the run counts it.
-    Measured: imu+gps-tc 0.608 m per 100 m (0.071 with the whole log; 1.175 before TC windows that
-    span the gap were refused, 1.152 before the correction restarted after it, 0.930 before the step
-    across it took the mean offset); joint-novo 0.598 (0.042), and
+    Measured: imu+gps-tc 0.603 m per 100 m (0.074 with the whole log; with each wheel-scale estimate in
+    force from the first reference 0.608, and 1.175 before TC windows that span the gap were refused,
+    1.152 before the correction restarted after it, 0.930 before the step across it took the mean
+    offset); joint-novo 0.598 (0.042), and
     5.976 when its motion factors held the interpolated integrals as tightly as real ones and its
     Doppler factors took the interpolated wheel speed."""
     from dr_fg.io import load_drive

@@ -144,8 +144,8 @@ def late_can(tmp_path_factory):
 
 
 def test_a_run_estimates_the_offset_and_takes_it_off_when_asked(late_can, tmp_path):
-    """Measured: estimate +49 +- 1 ms (three turns); imu+gps-tc 0.468 m per 100 m as logged, 0.022 with
-    can_time_offset = 'estimate' (0.021 on the same drive without the delay)."""
+    """Measured: estimate +49 +- 1 ms (three turns); imu+gps-tc 0.345 m per 100 m as logged, 0.024 with
+    can_time_offset = 'estimate' (0.023 on the same drive without the delay)."""
     import json
 
     from dr_fg.pipeline import Pipeline, RunConfig

@@ -89,13 +89,13 @@ class GyroBiasConfig(StagedConfig):
     # None: the paper's growing history, every reference weighing alike. A memory (s) fades older ones
     # as exp(-age / memory_s), so a bias drifting over a long drive is followed, where the growing
     # history lags it and its innovation gate then turns the later headings away. 120 s: the simulated
-    # 19-minute Nagoya drive 0.416 -> 0.357 m per 100 m (bias error RMS 0.030 -> 0.018 deg/s); the ten
+    # 19-minute Nagoya drive 0.414 -> 0.355 m per 100 m (bias error RMS 0.030 -> 0.018 deg/s); the ten
     # 500 m seeds unchanged in the mean; the real smartLoc Berlin drive (283 s) 1.533 -> 1.572 (README).
     memory_s: float | None = Field(None, gt=0.0)
     # None: the paper's constant bias. A density (rad/s/sqrt(s)) makes the bias a random walk, fitted
     # by a Kalman filter (dr_fg.staged.bias_walk) that also takes the gyro's own angle random walk
     # (gyro_sigma_radps over the CAN spacing). 1.75e-5 (0.001 deg/s/sqrt(s)): imu+gps-tc on a simulated
-    # 35-minute drive 0.536 -> 0.254 m per 100 m, Nagoya 0.416 -> 0.339, the ten 500 m seeds unchanged
+    # 35-minute drive 0.534 -> 0.252 m per 100 m, Nagoya 0.414 -> 0.337, the ten 500 m seeds unchanged
     # in the mean; the real smartLoc Berlin drive dead-reckoned 1.533 -> 1.451; ten times that density,
     # 0.379 and 0.938 on the first two (README).
     bias_walk_radps: float | None = Field(None, gt=0.0)
