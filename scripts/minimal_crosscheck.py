@@ -21,7 +21,7 @@ from dr_fg.io.results_reader import read_results
 from dr_fg.products import gnss_products
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from minimal_imu_gps_tc import minimal_imu_gps_tc  # noqa: E402  (the independent reference lives in tests/)
+from minimal_imu_gps_tc import NoTcHeading, minimal_imu_gps_tc  # noqa: E402  (the independent reference lives in tests/)
 
 METHOD = "imu+gps-tc"
 
@@ -40,7 +40,7 @@ def compare(run_dir: Path) -> tuple[dict, dict | None]:
     ours = evaluate_trajectory(res.trajectories[METHOD], ref)
     try:
         minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin))
-    except ValueError:  # it accepted no TC heading: nothing to score
+    except NoTcHeading:  # nothing to score
         return ours, None
     return ours, evaluate_trajectory(minimal, ref)
 

@@ -37,6 +37,10 @@ RELIABILITY_EPOCHS = 10
 MAX_RELIABILITY_VAR_RAD2 = np.radians(0.5) ** 2
 
 
+class NoTcHeading(ValueError):
+    """The minimal implementation accepted no TC heading on the drive: it has nothing to correct with."""
+
+
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -148,7 +152,7 @@ def corrected_dead_reckoning(drive, gnss, scale, bias, heading, p0_enu_m):
     for b in np.unique(fix_block):
         offsets[b] = np.angle(np.mean(np.exp(1j * offset_at_fix[fix_block == b])))
     if not np.isfinite(offsets).any():
-        raise ValueError("the minimal implementation accepted no TC heading on this drive")
+        raise NoTcHeading("the minimal implementation accepted no TC heading on this drive")
     first = np.flatnonzero(np.isfinite(offsets))[0]
     offsets[:first] = offsets[first]
     for b in range(1, offsets.size):  # a block without a heading keeps the last offset

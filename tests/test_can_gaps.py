@@ -64,7 +64,7 @@ def test_after_a_long_gap_through_a_turn_the_graph_takes_its_heading_again_from_
     across the gap, so the propagated heading misses most of the turn (84 deg), and the robust Doppler
     factors then rejected the measurements that would correct it: joint-novo 73.7 m per 100 m, never
     recovering. Re-initialised from the window after the gap (``[graph.heading_init] after_gaps``,
-    the start's search), measured 1.202 (imu+gps-tc 1.744)."""
+    the start's search), measured 1.202 (imu+gps-tc 1.749)."""
     from dr_fg.pipeline import Pipeline, RunConfig
     from dr_fg.sim import simulate
 

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from minimal_imu_gps_tc import calibrate, minimal_imu_gps_tc
+from minimal_imu_gps_tc import NoTcHeading, calibrate, corrected_dead_reckoning, minimal_imu_gps_tc
 
 from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
 from dr_fg.io import load_drive
@@ -47,3 +47,14 @@ def test_imu_gps_tc_is_no_worse_than_the_minimal_implementation(drive_and_run):
     ours = run.metrics["methods"]["imu+gps-tc"]
     assert ours["error_per_100m_m"] <= theirs["error_per_100m_m"]
     assert ours["heading_rms_deg"] <= theirs["heading_rms_deg"]
+
+
+def test_the_minimal_implementation_refuses_a_drive_without_tc_headings(drive_and_run):
+    """With no accepted TC heading it has nothing to correct with, and says so (simulated seed 47 has
+    none; it raised an IndexError before), rather than dead-reckoning from an unknown heading."""
+    path, _ = drive_and_run
+    drive = load_drive(path)
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    none = np.full(gnss.t_gps_s.size, np.nan)
+    with pytest.raises(NoTcHeading, match="no TC heading"):
+        corrected_dead_reckoning(drive, gnss, 1.0, 0.0, none, np.zeros(3))

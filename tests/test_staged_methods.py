@@ -9,6 +9,7 @@ from test_staged_synthetic import T0_GPS_S, Truth, drifting_vo, keep_satellites,
 from dr_fg.errors import ConfigError, EstimationError
 from dr_fg.evaluate import evaluate_trajectory
 from dr_fg.frames import wrap_angle
+from dr_fg.pipeline import RunConfig, _start_value
 from dr_fg.staged.calibration import fit_gyro_bias, fit_wheel_scale
 from dr_fg.staged.correction import CorrectionConfig, HeadingFixes
 from dr_fg.staged.dead_reckoning import dead_reckon, gyro_heading_at
@@ -73,8 +74,11 @@ def staged(drive):
     d, g = drive, drive["gnss"]
     scale = fit_wheel_scale(d["t_can"], d["wheel"], g.t_gps_s, d["conv_speed"])
     bias = fit_gyro_bias(d["t_can"], d["gyro"], g.t_gps_s, d["conv_heading"], ref_speed_mps=d["conv_speed"])
-    # before an estimate is in force, the first one holds (as a run's start value, RunConfig's default)
-    start = scale.scale_in_force[np.isfinite(scale.scale_in_force)][0]
+    # before an estimate is in force, a run's start value holds (RunConfig's default)
+    cfg = RunConfig()
+    start = _start_value(
+        cfg, scale.scale_in_force, scale.n_used_online, cfg.wheel_scale.innovation_min_samples, 1.0
+    )
     speed = scale.scale_at(g.t_gps_s, start) * np.interp(g.t_gps_s, d["t_can"], d["wheel"])
     calibration = dict(
         bias_radps=bias.bias_at(d["t_can"]), gyro_scale_correction=bias.scale_correction_at(d["t_can"])

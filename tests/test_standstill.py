@@ -49,8 +49,8 @@ def _run(path, hold: bool):
 
 
 def test_a_stop_never_turns_the_dead_reckoned_heading(drifting_bias_drive):
-    """Measured: without the hold the 9.5 s stop turned imu+gps-tc by 0.54 deg, and the drive scored
-    0.140 m per 100 m (heading RMS 0.54 deg); with it 0.118 (0.40)."""
+    """Measured: without the hold the 9.5 s stop turned imu+gps-tc by 0.52 deg, and the drive scored
+    0.142 m per 100 m (heading RMS 0.53 deg); with it 0.117 (0.39)."""
     from dr_fg.evaluate import evaluate_trajectory
     from dr_fg.staged.gyro_bias import standstill_mask
 

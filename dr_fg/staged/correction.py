@@ -62,7 +62,7 @@ class CorrectionConfig(StagedConfig):
         "relative trajectory's attitude yaw plus its crab angle (crab_angle_rad: how its own travel "
         "runs against its attitude; ~0 for a car, the camera's yaw misalignment for a VO that does not "
         "remove it itself). Without it the correction turns a misalignment into cross-track drift: with "
-        "the demo drive's camera mounting 1 deg off, vo+gps-tc is 0.078 m per 100 m with it and 0.097 "
+        "the demo drive's camera mounting 1 deg off, vo+gps-tc is 0.089 m per 100 m with it and 0.107 "
         "without, although the VO's non-holonomic constraint already takes up most of the angle.",
     )
     gate_outliers: bool = Field(
