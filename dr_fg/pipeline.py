@@ -612,7 +612,13 @@ def run_arrays(ctx: RunContext) -> dict[str, dict[str, np.ndarray]]:
     if "tc" in ctx._cache:
         tc = ctx.tc()
         gnss.update(
-            tc_accepted=tc.accepted, tc_heading_rad=tc.heading_rad, tc_used=tc.used, tc_excluded=tc.excluded
+            tc_accepted=tc.accepted,
+            tc_heading_rad=tc.heading_rad,
+            tc_sigma_rad=tc.sigma_rad,
+            tc_reason=tc.reason,
+            tc_speed_scale_error=tc.speed_scale_error,
+            tc_used=tc.used,
+            tc_excluded=tc.excluded,
         )
     if "calibration" in ctx._cache:
         cal = ctx.calibration()

@@ -124,6 +124,9 @@ def synthetic_gnss(t0_s: float, t1_s: float, rng: np.random.Generator) -> tuple[
         "conv_heading_rad": np.where(conv_valid, heading, np.nan),
         "tc_accepted": tc_accepted,
         "tc_heading_rad": np.where(tc_accepted, heading, np.nan),
+        "tc_sigma_rad": np.where(tc_accepted, np.radians(0.3), np.nan),
+        "tc_reason": np.where(tc_accepted, 0, 8).astype(np.int8),  # 8: TcReason.UNRELIABLE
+        "tc_speed_scale_error": np.where(tc_accepted, 0.001, np.nan),
         "tc_used": tc_used,
         "tc_excluded": tc_excluded,
     }

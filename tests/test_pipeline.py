@@ -11,8 +11,10 @@ import pytest
 
 from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
 from dr_fg.io import load_drive, read_tum
+from dr_fg.io.results_reader import read_results
 from dr_fg.pipeline import Pipeline, RunConfig
 from dr_fg.sim import simulate
+from dr_fg.staged.tc_heading import TcReason
 from dr_fg.trajectory import Trajectory
 
 
@@ -60,6 +62,30 @@ def test_open_sky_calibration_recovers_the_simulated_sensor_errors(open_sky, ope
     m = open_sky_run.metrics["methods"]["imu+gps-tc"]
     assert m["error_per_100m_m"] < 0.5
     assert m["heading_rms_deg"] < 1.0
+
+
+def test_each_epochs_tc_verdict_is_kept_and_agrees_with_the_drive(open_sky, open_sky_run):
+    """gnss.npz keeps the TC heading's per-epoch sigma, reason and wheel-scale error: the reasons are
+    TcReason codes, 0 exactly where accepted; LOW_SPEED falls where the calibrated CAN speed is below
+    the minimum; accepted sigmas are within the limit; and the windows' scale error, put on the online
+    scale, gives the simulated wheel scale (open sky, measured: within 0.03 % at the median)."""
+    res = read_results(open_sky_run.out_dir)
+    g, cfg = res.gnss, RunConfig.build(methods=("imu+gps-tc",)).tc
+    assert set(np.unique(g.tc_reason)) <= {int(r) for r in TcReason}
+    np.testing.assert_array_equal(g.tc_reason == TcReason.ACCEPTED, g.tc_accepted)
+    assert 0 < g.tc_accepted.sum() < g.tc_accepted.size
+    cal = res.states["calibration"]
+    scale = np.interp(g.t_gps_s, cal.t_s, cal.series["wheel_scale"])
+    drive = load_drive(open_sky)
+    speed = scale * np.interp(g.t_gps_s, drive.can.t_s, drive.can.wheel_speed_mps)
+    low = g.tc_reason == TcReason.LOW_SPEED
+    assert low.any()
+    assert np.all(speed[low] < cfg.min_speed_mps) and np.all(speed[~low] >= cfg.min_speed_mps)
+    acc = g.tc_accepted
+    assert np.all(np.degrees(g.tc_sigma_rad[acc]) <= cfg.max_sigma_deg)
+    truth = json.loads((open_sky / "truth" / "sensors.json").read_text())
+    windows = scale[acc] * (1.0 + g.tc_speed_scale_error[acc])
+    assert np.median(windows) == pytest.approx(1.0 / truth["wheel_scale"], rel=1e-3)
 
 
 def test_a_gyro_scale_error_is_calibrated_away(tmp_path):

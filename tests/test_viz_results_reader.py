@@ -112,6 +112,23 @@ def test_gnss_series_shape_mismatch_names_the_key(copy, written):
     expect_data_error(info, copy / "gnss.npz", "'tc_used'")
 
 
+def test_a_tc_reason_that_contradicts_the_acceptance_names_the_epoch(copy, written):
+    reason = written.gnss["tc_reason"].copy()
+    k = int(np.flatnonzero(written.gnss["tc_accepted"])[3])
+    reason[k] = 8  # rejected as unreliable, yet tc_accepted says accepted
+    _rewrite_npz(copy / "gnss.npz", tc_reason=reason)
+    with pytest.raises(DataError) as info:
+        read_results(copy)
+    expect_data_error(info, copy / "gnss.npz", "tc_reason must be 0 exactly where", epoch=k)
+    reason[k] = 0
+    j = int(np.flatnonzero(~written.gnss["tc_accepted"])[0])
+    reason[j] = -1
+    _rewrite_npz(copy / "gnss.npz", tc_reason=reason)
+    with pytest.raises(DataError) as info:
+        read_results(copy)
+    expect_data_error(info, copy / "gnss.npz", "a positive code elsewhere", epoch=j)
+
+
 def test_gnss_series_unknown_and_missing_keys(copy, written):
     _rewrite_npz(copy / "gnss.npz", tc_acepted=written.gnss["tc_accepted"])
     with pytest.raises(DataError) as info:
@@ -179,11 +196,12 @@ def test_metrics_of_an_unknown_method_or_not_an_object(copy):
 
 def test_without_tc_arrays_and_with_shared_calibration_states(copy, written):
     """A run without a TC method keeps no tc_* arrays; shared calibration states have their own file."""
-    _rewrite_npz(copy / "gnss.npz", tc_accepted=None, tc_heading_rad=None, tc_used=None, tc_excluded=None)
+    tc_keys = [k for k in written.gnss if k.startswith("tc_")]
+    _rewrite_npz(copy / "gnss.npz", **dict.fromkeys(tc_keys))
     t = written.trajectories["vo"][0]
     np.savez(copy / "states_calibration.npz", t_s=t, wheel_scale=np.full(t.size, 1.01))
     r = read_results(copy)
-    assert r.gnss.tc_accepted is None and r.gnss.tc_used is None
+    assert all(getattr(r.gnss, k) is None for k in tc_keys)
     np.testing.assert_array_equal(r.gnss.conv_valid, written.gnss["conv_valid"])
     assert set(r.states) == {"calibration", *written.states}
     np.testing.assert_array_equal(r.states["calibration"].series["wheel_scale"], np.full(t.size, 1.01))

@@ -56,6 +56,9 @@ _GNSS_KEYS = {
 _GNSS_OPTIONAL_KEYS = {
     "tc_accepted": (("E",), "b"),
     "tc_heading_rad": (("E",), "f"),
+    "tc_sigma_rad": (("E",), "f"),
+    "tc_reason": (("E",), "i"),
+    "tc_speed_scale_error": (("E",), "f"),
     "tc_used": (("E", "S"), "b"),
     "tc_excluded": (("E", "S"), "b"),
     "joint_rejected": (("E", "S"), "b"),
@@ -77,8 +80,10 @@ class GnssSeries:
     Azimuth is from north, clockwise; elevation and azimuth are NaN where a satellite was not observed.
     ``conv_*`` is the conventional per-epoch Doppler velocity (>= 4 satellites; ``conv_valid``: its heading
     was usable), ``tc_*`` the time-series tightly coupled heading (None when no TC method ran or the run
-    did not keep that array); ``joint_rejected`` (or None) marks measurements a joint method down-weighted
-    as NLOS.
+    did not keep that array): ``tc_sigma_rad`` its 1-sigma and ``tc_speed_scale_error`` the window's
+    wheel-speed scale error ``eps`` wherever the window was solved (NaN elsewhere), ``tc_reason`` the
+    :class:`dr_fg.staged.tc_heading.TcReason` code of each epoch (0 where accepted); ``joint_rejected``
+    (or None) marks measurements a joint method down-weighted as NLOS.
     """
 
     t_gps_s: np.ndarray
@@ -92,6 +97,9 @@ class GnssSeries:
     conv_heading_rad: np.ndarray
     tc_accepted: np.ndarray | None = None
     tc_heading_rad: np.ndarray | None = None
+    tc_sigma_rad: np.ndarray | None = None
+    tc_reason: np.ndarray | None = None
+    tc_speed_scale_error: np.ndarray | None = None
     tc_used: np.ndarray | None = None
     tc_excluded: np.ndarray | None = None
     joint_rejected: np.ndarray | None = None
@@ -245,6 +253,14 @@ def read_gnss_series(path: str | Path) -> GnssSeries:
     _check_times(path, "t_gps_s", a["t_gps_s"])
     if a["n_visible"].size and a["n_visible"].min() < 0:
         raise DataError("n_visible holds a negative count", path, epoch=int(np.argmin(a["n_visible"])))
+    if "tc_reason" in a and "tc_accepted" in a:
+        bad = np.flatnonzero((a["tc_reason"] < 0) | ((a["tc_reason"] == 0) != a["tc_accepted"]))
+        if bad.size:
+            raise DataError(
+                "tc_reason must be 0 exactly where tc_accepted is true (a positive code elsewhere)",
+                path,
+                epoch=int(bad[0]),
+            )
     return GnssSeries(**a)
 
 
