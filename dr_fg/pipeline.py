@@ -33,6 +33,7 @@ from dr_fg.staged.correction import CorrectionConfig, HeadingFixes, removed_crab
 from dr_fg.staged.dead_reckoning import calibrated_yaw_rate, dead_reckon, gyro_heading_at
 from dr_fg.staged.gyro_bias import standstill_hold
 from dr_fg.staged.tc_heading import TcHeadingConfig, TcHeadingResult, tc_heading
+from dr_fg.staged.tc_scale import refine_wheel_scale
 from dr_fg.trajectory import Trajectory
 from dr_fg.vo.config import VoConfig
 
@@ -132,23 +133,22 @@ class RunContext:
         return self.gnss.rx.first_fix_enu_m(self.drive.origin)
 
     def calibration(self) -> Calibration:
+        """The paper's calibration, its wheel scale refined by a first TC pass where
+        ``[wheel_scale] refine_with_tc`` asks for it."""
         if "calibration" not in self._cache:
-            self._cache["calibration"] = calibrate(self.drive, self.gnss, self.config)
+            cal = calibrate(self.drive, self.gnss, self.config)
+            if self.config.wheel_scale.refine_with_tc:
+                cal = refined_by_tc(cal, run_tc_heading(self, *calibrated_can(self.drive.can, cal)), self)
+            self._cache["calibration"] = cal
         return self._cache["calibration"]
 
     def calibrated_can(self) -> tuple[np.ndarray, np.ndarray]:
         """Wheel speed (m/s) and yaw rate (rad/s) at the CAN times, corrected by the calibration."""
-        cal, can = self.calibration(), self.drive.can
-        return (
-            can.wheel_speed_mps * cal.wheel_scale,
-            calibrated_yaw_rate(
-                can.yaw_rate_radps, cal.gyro_bias_radps, cal.gyro_scale_correction, standstill=cal.standstill
-            ),
-        )
+        return calibrated_can(self.drive.can, self.calibration())
 
     def tc(self) -> TcHeadingResult:
         if "tc" not in self._cache:
-            self._cache["tc"] = run_tc_heading(self)
+            self._cache["tc"] = run_tc_heading(self, *self.calibrated_can())
         return self._cache["tc"]
 
     def conventional_fixes(self):
@@ -351,10 +351,39 @@ def _start_value(
     return float(online[enough[0] if enough.size else known[-1]])
 
 
-def run_tc_heading(ctx: RunContext) -> TcHeadingResult:
-    """The time-series TC heading (paper 3.5) at every GNSS epoch."""
+def calibrated_can(can: CanLog, cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel speed (m/s) and yaw rate (rad/s) at the CAN times, corrected by ``cal``."""
+    return (
+        can.wheel_speed_mps * cal.wheel_scale,
+        calibrated_yaw_rate(
+            can.yaw_rate_radps, cal.gyro_bias_radps, cal.gyro_scale_correction, standstill=cal.standstill
+        ),
+    )
+
+
+def refined_by_tc(cal: Calibration, tc: TcHeadingResult, ctx: RunContext) -> Calibration:
+    """``cal`` with its wheel scale refined by the accepted windows of a TC pass made with it
+    (:func:`dr_fg.staged.tc_scale.refine_wheel_scale`); the diagnostics give the paper's final scale,
+    the refined one and the windows it rests on."""
+    ref = refine_wheel_scale(
+        ctx.t_can_s,
+        cal.wheel_scale,
+        tc.t_gps_s,
+        tc.speed_scale_error,
+        tc.accepted,
+        min_windows=ctx.config.wheel_scale.tc_min_windows,
+    )
+    diagnostics = dict(cal.diagnostics)
+    diagnostics["wheel_scale_tc"] = _finite(ref.final)
+    diagnostics["wheel_scale_tc_windows"] = ref.n_windows
+    diagnostics["wheel_scale_tc_in_force_s"] = _finite(ref.t_in_force_s - ctx.t_can_s[0])
+    return replace(cal, wheel_scale=ref.wheel_scale, diagnostics=diagnostics)
+
+
+def run_tc_heading(ctx: RunContext, wheel: np.ndarray, yaw_rate: np.ndarray) -> TcHeadingResult:
+    """The time-series TC heading (paper 3.5) at every GNSS epoch, from the calibrated wheel speed (m/s)
+    and yaw rate (rad/s) at the CAN times."""
     g, can = ctx.gnss, ctx.drive.can
-    wheel, yaw_rate = ctx.calibrated_can()
     speed = np.interp(g.t_gps_s, can.t_s, wheel)
     heading = gyro_heading_at(can.t_s, yaw_rate, g.t_gps_s)
     return tc_heading(

@@ -58,3 +58,20 @@ def test_the_minimal_implementation_refuses_a_drive_without_tc_headings(drive_an
     none = np.full(gnss.t_gps_s.size, np.nan)
     with pytest.raises(NoTcHeading, match="no TC heading"):
         corrected_dead_reckoning(drive, gnss, 1.0, 0.0, none, np.zeros(3))
+
+
+def test_the_tc_refined_wheel_scale_betters_the_paper_s(drive_and_run, tmp_path):
+    """``[wheel_scale] refine_with_tc``: the accepted TC windows' scale errors refine the wheel scale.
+    Measured: seed 0 0.074 -> 0.072 m per 100 m (scale +0.021 % -> +0.041 % off the simulated one),
+    seed 8 0.264 -> 0.213 (+0.083 % -> +0.051 %), so seed 8 leaves the minimal implementation's 0.270
+    further behind."""
+    path, run = drive_and_run
+    cfg = RunConfig.build(methods=("imu+gps-tc",), wheel_scale={"refine_with_tc": True})
+    refined = Pipeline(path, cfg).run(tmp_path)
+    cal = refined.metrics["calibration"]
+    truth = json.loads((path / "truth" / "sensors.json").read_text())
+    assert cal["wheel_scale_tc"] == pytest.approx(1.0 / truth["wheel_scale"], rel=1e-3)
+    assert cal["wheel_scale_tc_windows"] > 1000
+    assert cal["wheel_scale"] == run.metrics["calibration"]["wheel_scale"]  # the paper's fit, as before
+    ours, before = (r.metrics["methods"]["imu+gps-tc"]["error_per_100m_m"] for r in (refined, run))
+    assert ours < before

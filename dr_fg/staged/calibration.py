@@ -63,6 +63,11 @@ class WheelScaleConfig(StagedConfig):
     # as it comes. 10 over 1 on 50 camera-less seeds: imu+gps-tc 0.278 -> 0.228 m per 100 m (README,
     # "Ten more drives").
     min_reference_seconds: int = Field(10, ge=1)
+    # Beyond the paper, off by default so that the staged methods stay the paper's: the scale refined
+    # by the accepted TC windows' own scale errors (dr_fg.staged.tc_scale), in force once
+    # tc_min_windows windows are in it (README, "Ten more drives": the figures).
+    refine_with_tc: bool = False
+    tc_min_windows: int = Field(50, ge=1)
 
 
 @dataclass(frozen=True)
