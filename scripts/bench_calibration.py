@@ -1,6 +1,8 @@
 """Time of the staged calibration fits on a drive: the gyro-bias fit with the paper's growing history
 (the baseline, measured in the same run), a 120 s memory and the bias as a random walk (the Kalman
-filter), and the wheel-scale fit with its check of its own history.
+filter), the wheel-scale fit with its check of its own history, and what ``[wheel_scale]
+refine_with_tc`` adds: a TC heading pass with the paper's calibration and the running median of its
+windows' scales.
 
     python scripts/bench_calibration.py [--drive DIR] [--repeat N]
 """
@@ -13,16 +15,25 @@ from pathlib import Path
 
 from dr_fg.errors import DrFgError
 from dr_fg.io import load_drive
-from dr_fg.pipeline import RunConfig, accepted_conventional, reference_series
+from dr_fg.pipeline import RunConfig, RunContext, accepted_conventional, reference_series, run_tc_heading
 from dr_fg.products import gnss_products
 from dr_fg.sim import demo_drive
 from dr_fg.staged.calibration import GyroBiasConfig, fit_gyro_bias, fit_wheel_scale
+from dr_fg.staged.tc_scale import refine_wheel_scale
 
 FITS = {
     "growing history (paper)": GyroBiasConfig(),
     "memory_s = 120": GyroBiasConfig(memory_s=120.0),
     "bias_walk_radps = 1.75e-5": GyroBiasConfig(bias_walk_radps=1.75e-5),
 }
+
+
+TC_STEPS = ("TC pass (refine_with_tc)", "running median of its windows")
+
+
+def _windows(result) -> int:
+    """Accepted TC windows of a TC pass or of the refinement made from one."""
+    return int(result.accepted.sum()) if hasattr(result, "accepted") else result.n_windows
 
 
 def main() -> None:
@@ -58,6 +69,13 @@ def main() -> None:
         for name, cfg in FITS.items()
     }
     fits["wheel scale"] = lambda: fit_wheel_scale(can.t_s, can.wheel_speed_mps, gnss.velocity.t_gps_s, speed)
+    ctx = RunContext(drive, config, gnss)
+    scale = ctx.calibration().wheel_scale
+    fits[TC_STEPS[0]] = lambda: run_tc_heading(ctx, *ctx.calibrated_can())
+    tc = fits[TC_STEPS[0]]()
+    fits[TC_STEPS[1]] = lambda: refine_wheel_scale(
+        can.t_s, scale, tc.t_gps_s, tc.speed_scale_error, tc.accepted, min_windows=50
+    )
     best, results = {}, {}
     for name, fit in fits.items():
         times = []
@@ -68,7 +86,9 @@ def main() -> None:
         best[name] = min(times)
     base = best["gyro bias, growing history (paper)"]
     for name, s in best.items():
-        print(f"  {name:39s} {1e3 * s:8.1f} ms   ratio {s / base:5.2f}   ({results[name].n_used} references)")
+        r = results[name]
+        count = f"{_windows(r)} windows" if name in TC_STEPS else f"{r.n_used} references"
+        print(f"  {name:39s} {1e3 * s:8.1f} ms   ratio {s / base:5.2f}   ({count})")
 
 
 if __name__ == "__main__":
