@@ -163,7 +163,7 @@ def test_fig13_marks_a_method_without_a_complete_piece(tmp_path):
 def test_without_tc_arrays_and_a_trajectory_outside_the_reference(tmp_path):
     run = make_run(tmp_path)
     gnss = dict(np.load(run.results_dir / "gnss.npz"))
-    for key in ("tc_accepted", "tc_heading_rad", "tc_used", "tc_excluded"):
+    for key in [k for k in gnss if k.startswith("tc_")]:
         del gnss[key]
     np.savez(run.results_dir / "gnss.npz", **gnss)
     t, p, R = run.trajectories["vo+gps"]

@@ -205,6 +205,14 @@ def test_satellite_counts_and_states(recorded):
             _, cd = rec.timed(f"/plots/clock_drift/{part}", "Scalars:scalars")
             np.testing.assert_allclose(np.array(cd)[:, 0], states["clock_drift_mps"], rtol=1e-12)
     assert "/plots/clock_drift/vo\\+gps-tc" not in rec.chunks  # that method estimates no clock
+    acc = g["tc_accepted"]
+    for group, key, factor in (
+        ("tc_sigma", "tc_sigma_rad", np.degrees(1.0)),
+        ("tc_scale_error", "tc_speed_scale_error", 100.0),
+    ):
+        t, v = rec.timed(f"/plots/{group}/tc", "Scalars:scalars")
+        np.testing.assert_allclose(t, g["t_gps_s"][acc], atol=1e-6)
+        np.testing.assert_allclose(np.array(v)[:, 0], factor * g[key][acc], rtol=1e-12)
 
 
 def test_run_without_tc_arrays_or_truth(tmp_path):
@@ -213,7 +221,7 @@ def test_run_without_tc_arrays_or_truth(tmp_path):
     heading-error series."""
     run = make_run(tmp_path, with_truth=False)
     gnss = dict(np.load(run.results_dir / "gnss.npz"))
-    for key in ("tc_accepted", "tc_heading_rad", "tc_used", "tc_excluded"):
+    for key in [k for k in gnss if k.startswith("tc_")]:
         del gnss[key]
     np.savez(run.results_dir / "gnss.npz", **gnss)
     t = run.trajectories["vo"][0]
@@ -223,6 +231,7 @@ def test_run_without_tc_arrays_or_truth(tmp_path):
     rec = Recording(save_rrd(read_results(run.results_dir), run.drive, tmp_path / "r.rrd"))
 
     assert "/world/buildings" not in rec.chunks and "/plots/satellites/used_tc" not in rec.chunks
+    assert "/plots/tc_sigma/tc" not in rec.chunks and "/plots/tc_scale_error/tc" not in rec.chunks
     _, colors = rec.timed("/sky/satellites", "Points2D:colors")
     seen = np.isfinite(gnss["el_rad"])
     expected = np.select([gnss["conv_excluded"], gnss["conv_used"]], [SAT_EXCLUDED, SAT_USED], SAT_UNUSED)

@@ -17,7 +17,9 @@ Entity paths (method names escaped as rerun entity-path parts, e.g. ``vo\\+gps``
   ``states_<name>.npz`` (a method, or a shared step such as ``calibration``) ``/plots/wheel_scale/<name>``,
   ``/plots/gyro_bias/<name>`` (deg/s), ``/plots/gyro_scale_correction/<name>`` (%),
   ``/plots/clock_drift/<name>`` (m/s),
-  ``/plots/clock_drift_slope/<name>`` (m/s^2).
+  ``/plots/clock_drift_slope/<name>`` (m/s^2); at the accepted TC headings, when the run kept them,
+  ``/plots/tc_sigma/tc`` (their 1-sigma, deg) and ``/plots/tc_scale_error/tc`` (their windows'
+  wheel-speed scale error ``eps``, %).
 - ``/notes/<method>``: why a method has no heading-error series (its trajectory does not overlap the
   reference); ``/notes/sky``: how many GNSS epochs the drive's truth does not cover.
 
@@ -224,6 +226,7 @@ def _log_plots(rec, results: RunResults, ref: Reference | None, colors: dict) ->
         for name, count, rgb in counts:
             _log_scalars(rec, f"/plots/satellites/{name}", g.t_gps_s, count, name, rgb, ref)
         groups.append("satellites")
+        groups += _log_tc_windows(rec, g, ref)
     for group, key, factor, unit in _STATE_PLOTS:
         have = [m for m, s in results.states.items() if key in s.series]
         for m in have:
@@ -238,6 +241,25 @@ def _log_plots(rec, results: RunResults, ref: Reference | None, colors: dict) ->
                 ref,
             )
         if have:
+            groups.append(group)
+    return groups
+
+
+def _log_tc_windows(rec, g, ref) -> list[str]:
+    """The accepted TC headings' 1-sigma (deg) and their windows' wheel-speed scale error (%), where the
+    run kept them; return the plot groups logged."""
+    groups = []
+    if g.tc_accepted is None:
+        return groups
+    acc = g.tc_accepted
+    for group, series, factor, unit in (
+        ("tc_sigma", g.tc_sigma_rad, 180.0 / np.pi, "deg"),
+        ("tc_scale_error", g.tc_speed_scale_error, 100.0, "%"),
+    ):
+        if series is not None and acc.any():
+            _log_scalars(
+                rec, f"/plots/{group}/tc", g.t_gps_s[acc], factor * series[acc], f"TC [{unit}]", TC_RGB, ref
+            )
             groups.append(group)
     return groups
 
