@@ -65,7 +65,7 @@ class WheelScaleConfig(StagedConfig):
     min_reference_seconds: int = Field(10, ge=1)
     # Beyond the paper, off by default so that the staged methods stay the paper's: the scale refined
     # by the accepted TC windows' own scale errors (dr_fg.staged.tc_scale), in force once
-    # tc_min_windows windows are in it (README, "Ten more drives": the figures).
+    # tc_min_windows windows are in it (README, "The wheel scale refined by the TC windows").
     refine_with_tc: bool = False
     tc_min_windows: int = Field(50, ge=1)
 
