@@ -462,10 +462,18 @@ def demo(
 def evaluate(
     drive: Annotated[Path, typer.Argument(help="Drive folder with reference.csv.")],
     results: Annotated[list[Path], typer.Argument(help="Results folder(s) or TUM trajectory file(s).")],
+    json_out: Annotated[
+        Path | None,
+        typer.Option(
+            "--json",
+            help="Also write every figure (per piece: error, along- and cross-track) to this JSON file.",
+        ),
+    ] = None,
 ) -> None:
     """Score TUM trajectories (from dr-fg or any other tool) against a drive's reference."""
     from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
     from dr_fg.io import load_drive, read_tum
+    from dr_fg.io.results import write_json
     from dr_fg.trajectory import Trajectory
 
     loaded = load_drive(drive)
@@ -483,6 +491,9 @@ def evaluate(
         name = f.stem.removeprefix("trajectory_")
         scored[name] = evaluate_trajectory(Trajectory(*read_tum(f)), ref)
     _print_table({"drive": {"name": loaded.name}, "methods": scored})
+    if json_out is not None:
+        write_json(json_out, {"drive": {"name": loaded.name, "path": str(loaded.path)}, "methods": scored})
+        typer.echo(f"wrote {json_out}")
 
 
 @app.command()

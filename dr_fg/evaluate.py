@@ -9,7 +9,11 @@ distance ``d`` is at the time where the (piecewise linear) reference path reache
 - **error per 100 m**: consecutive complete pieces of ``piece_length_m`` of reference path. At each
   piece start the estimate's position is moved onto the reference position (translation only; the
   heading is not reset), and the piece's error is the horizontal distance between the two end points:
-  ``|(e(t1) - e(t0)) - (r(t1) - r(t0))|``. The figure is the mean over the pieces, m per piece.
+  ``|(e(t1) - e(t0)) - (r(t1) - r(t0))|``. The figure is the mean over the pieces, m per piece. Each
+  piece's error vector is also split along the piece's reference chord ``r(t1) - r(t0)`` (positive:
+  the estimate went too far; a wheel-scale error shows here) and across it (positive: the estimate
+  ends to the left; a heading error shows here); NaN where the chord is shorter than a tenth of the
+  piece (a U-turn or a loop).
 - **accumulated error**: the estimate shifted so its position at the first compared time equals the
   reference's; ``|e(t) - r(t)|`` (horizontal) against distance.
 - **heading error**: ``wrap(yaw_est - yaw_ref)`` against distance; RMS and max of its magnitude.
@@ -31,6 +35,10 @@ from dr_fg.trajectory import Trajectory
 PIECE_LENGTH_M = 100.0
 """The paper's piece length for the error per 100 m."""
 
+MIN_CHORD_SHARE = 0.1
+"""A piece's error is split along and across its reference chord only where the chord is at least this
+share of the piece's path length."""
+
 
 @dataclass(frozen=True)
 class Comparison:
@@ -47,12 +55,15 @@ class Comparison:
 
 @dataclass(frozen=True)
 class PieceErrors:
-    """Per piece: start distance (m), start and end time (s), horizontal end-point error (m)."""
+    """Per piece: start distance (m), start and end time (s), horizontal end-point error (m), and its
+    components along the piece's reference chord and to the left of it (m)."""
 
     start_distance_m: np.ndarray
     t0_s: np.ndarray
     t1_s: np.ndarray
     error_m: np.ndarray
+    along_m: np.ndarray
+    cross_m: np.ndarray
 
     @property
     def mean_m(self) -> float:
@@ -99,8 +110,13 @@ def _pieces(c: Comparison, est: Trajectory, piece_length_m: float) -> PieceError
     t_b = np.interp(bounds, d_u, c.t_s[first])
     ref_b = np.column_stack([np.interp(bounds, d_u, c.ref_en_m[first, k]) for k in range(2)])
     est_b = est.position_at(t_b)[:, :2]
-    err = np.linalg.norm(np.diff(est_b, axis=0) - np.diff(ref_b, axis=0), axis=1)
-    return PieceErrors(bounds[:-1], t_b[:-1], t_b[1:], err)
+    chord = np.diff(ref_b, axis=0)
+    e = np.diff(est_b, axis=0) - chord
+    length = np.linalg.norm(chord, axis=1)
+    # a piece that ends near where it began (a U-turn, a loop) has no direction to split along: NaN
+    u = chord / np.where(length >= MIN_CHORD_SHARE * piece_length_m, length, np.nan)[:, None]
+    along, cross = np.sum(e * u, axis=1), u[:, 0] * e[:, 1] - u[:, 1] * e[:, 0]
+    return PieceErrors(bounds[:-1], t_b[:-1], t_b[1:], np.linalg.norm(e, axis=1), along, cross)
 
 
 def _accumulated(c: Comparison) -> np.ndarray:
@@ -156,7 +172,8 @@ def availability(accepted, n_visible) -> dict[int, dict[str, float]]:
 def evaluate_trajectory(est: Trajectory, ref: Trajectory, *, piece_length_m: float = PIECE_LENGTH_M) -> dict:
     """The headline figures of one estimate, JSON-ready (a figure without data is None).
 
-    Keys: ``error_per_100m_m`` (mean piece error), ``error_per_piece_m`` (list), ``n_pieces``,
+    Keys: ``error_per_100m_m`` (mean piece error), ``error_per_piece_m`` (list) and its components
+    ``along_track_per_piece_m`` and ``cross_track_per_piece_m`` (lists, signed), ``n_pieces``,
     ``final_error_m`` and ``max_error_m`` (accumulated error), ``heading_rms_deg``, ``heading_max_deg``,
     ``path_length_m`` (compared reference path), ``n_ref_outside``.
     """
@@ -167,6 +184,8 @@ def evaluate_trajectory(est: Trajectory, ref: Trajectory, *, piece_length_m: flo
     return {
         "error_per_100m_m": pieces.mean_m if pieces.error_m.size else None,
         "error_per_piece_m": [float(e) for e in pieces.error_m],
+        "along_track_per_piece_m": [float(e) for e in pieces.along_m],
+        "cross_track_per_piece_m": [float(e) for e in pieces.cross_m],
         "n_pieces": int(pieces.error_m.size),
         "final_error_m": float(acc[-1]),
         "max_error_m": float(acc.max()),

@@ -172,12 +172,18 @@ def test_simulate_run_evaluate_view_report(tmp_path):
     assert vo_stats["mounting_yaw_change_deg"] == pytest.approx(-vo_stats["crab_deg"], abs=1e-9)
     assert "estimated the camera mounting" not in " ".join(res.stdout.split())
 
-    res = dr_fg("evaluate", str(drive), str(run_dir), tmp_path=tmp_path)
+    res = dr_fg("evaluate", str(drive), str(run_dir), "--json", str(tmp_path / "e.json"), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr
+    scored = json.loads((tmp_path / "e.json").read_text())["methods"]
     for method in ("vo", "imu+gps-tc"):
         row = next(line for line in res.stdout.splitlines() if f" {method} " in line)
         value = float(row.split("│")[2])
         assert value == pytest.approx(metrics["methods"][method]["error_per_100m_m"], rel=0.01, abs=1e-3)
+        # the file holds the figures of metrics.json, the per-piece split included (to the TUM file's um)
+        for key in ("error_per_piece_m", "along_track_per_piece_m", "cross_track_per_piece_m"):
+            np.testing.assert_allclose(scored[method][key], metrics["methods"][method][key], atol=1e-5)
+        split = np.hypot(scored[method]["along_track_per_piece_m"], scored[method]["cross_track_per_piece_m"])
+        np.testing.assert_allclose(split, scored[method]["error_per_piece_m"], rtol=1e-9)
 
     res = dr_fg("view", str(run_dir), "--save", str(tmp_path / "x.rrd"), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr

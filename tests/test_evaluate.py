@@ -43,6 +43,9 @@ def test_constant_heading_error_on_a_straight_line_gives_the_chord():
     assert pieces.error_m.size == 10
     assert np.allclose(pieces.error_m, chord, atol=1e-9)
     assert np.allclose(pieces.start_distance_m, 100.0 * np.arange(10))
+    # turned 2 deg to the left: short along the chord by 100 (1 - cos), left of it by 100 sin
+    assert np.allclose(pieces.along_m, 100.0 * (np.cos(err) - 1.0), atol=1e-9)
+    assert np.allclose(pieces.cross_m, 100.0 * np.sin(err), atol=1e-9)
     dist, acc = accumulated_error(est, ref)
     assert np.allclose(acc, 2 * dist * np.sin(err / 2), atol=1e-9)
     _, dh = heading_error(est, ref)
@@ -69,8 +72,54 @@ def test_translation_is_reset_at_each_piece_but_heading_is_not():
     jumped = Trajectory(t, ref.p_enu_m + jump, ref.R_enu_body)
     pieces = piece_errors(jumped, ref)
     assert np.allclose(pieces.error_m, [0.0, 3.0, 0.0], atol=1e-9)
+    assert np.allclose(pieces.cross_m, [0.0, 3.0, 0.0], atol=1e-9)  # the jump is to the left
+    assert np.allclose(pieces.along_m, 0.0, atol=1e-9)
     assert evaluate_trajectory(jumped, ref)["error_per_100m_m"] == pytest.approx(1.0)
     assert evaluate_trajectory(jumped, ref)["final_error_m"] == pytest.approx(3.0)
+
+
+def _curvy(t):
+    """A drive at 10 m/s whose yaw rate swings between left and right turns."""
+    yaw = 0.4 + 1.2 * np.sin(0.3 * t)
+    dt = np.diff(t, prepend=t[0])
+    p = np.column_stack([np.cumsum(10.0 * np.cos(yaw) * dt), np.cumsum(10.0 * np.sin(yaw) * dt), 0.0 * t])
+    return Trajectory.from_yaw(t, p, yaw)
+
+
+def test_a_scale_error_shows_along_the_track_only():
+    """The reference's path stretched by 1 % about its start: every piece ends 1 % of its chord too far
+    along it and not sideways, however the road turns; the components make up the error."""
+    t = np.arange(0.0, 120.0, 0.05)
+    ref = _curvy(t)
+    p0 = ref.p_enu_m[0]
+    est = Trajectory(t, p0 + 1.01 * (ref.p_enu_m - p0), ref.R_enu_body)
+    pieces = piece_errors(est, ref)
+    t_b = np.concatenate([pieces.t0_s, pieces.t1_s[-1:]])
+    chord = np.linalg.norm(np.diff(ref.position_at(t_b)[:, :2], axis=0), axis=1)
+    assert pieces.error_m.size == 11 and chord.min() < 90.0  # the pieces do turn
+    np.testing.assert_allclose(pieces.along_m, 0.01 * chord, rtol=1e-6)
+    np.testing.assert_allclose(pieces.cross_m, 0.0, atol=1e-9)
+    rng = np.random.default_rng(5)
+    noisy = Trajectory(t, est.p_enu_m + np.cumsum(rng.normal(0.0, 0.02, (t.size, 3)), axis=0), ref.R_enu_body)
+    p = piece_errors(noisy, ref)
+    np.testing.assert_allclose(np.hypot(p.along_m, p.cross_m), p.error_m, rtol=1e-12)
+    figures = evaluate_trajectory(noisy, ref)
+    np.testing.assert_allclose(figures["along_track_per_piece_m"], p.along_m)
+    np.testing.assert_allclose(figures["cross_track_per_piece_m"], p.cross_m)
+
+
+def test_a_piece_that_ends_near_where_it_began_has_no_along_or_cross_track_split():
+    """A 100 m circle: the piece's chord has no direction worth the name (shorter than a tenth of the
+    piece), its error is still the end-point distance."""
+    t = np.arange(0.0, 10.5, 0.01)
+    yaw = 2 * np.pi * t / 10.0  # 10 m/s round a circle of 100 m in 10 s
+    r = 100.0 / (2 * np.pi)
+    p = np.column_stack([r * np.sin(yaw), r * (1 - np.cos(yaw)), 0.0 * t])
+    ref = Trajectory.from_yaw(t, p, yaw)
+    est = Trajectory(t, p + np.column_stack([0.1 * t, 0.0 * t, 0.0 * t]), ref.R_enu_body)
+    pieces = piece_errors(est, ref)
+    assert pieces.error_m.size == 1 and pieces.error_m[0] == pytest.approx(1.0, abs=0.01)
+    assert np.isnan(pieces.along_m[0]) and np.isnan(pieces.cross_m[0])
 
 
 def test_heading_error_is_wrapped():
