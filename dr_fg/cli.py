@@ -25,7 +25,7 @@ app = typer.Typer(
 
 
 def known_errors(fn):
-    """Print a DrFgError as one line and exit 1."""
+    """Print a DrFgError, or a file that cannot be read or written, as one line and exit 1."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -33,6 +33,11 @@ def known_errors(fn):
             return fn(*args, **kwargs)
         except DrFgError as err:
             typer.echo(f"dr-fg: error: {err}", err=True)
+            raise typer.Exit(1) from None
+        except OSError as err:
+            if err.filename is None:
+                raise
+            typer.echo(f"dr-fg: error: {err.filename}: {err.strerror or err}", err=True)
             raise typer.Exit(1) from None
 
     return wrapper

@@ -184,6 +184,12 @@ def test_simulate_run_evaluate_view_report(tmp_path):
             np.testing.assert_allclose(scored[method][key], metrics["methods"][method][key], atol=1e-5)
         split = np.hypot(scored[method]["along_track_per_piece_m"], scored[method]["cross_track_per_piece_m"])
         np.testing.assert_allclose(split, scored[method]["error_per_piece_m"], rtol=1e-9)
+    # an output file that cannot be written is one line naming it (it was a FileNotFoundError traceback)
+    nowhere = tmp_path / "no-such-folder" / "e.json"
+    res = dr_fg("evaluate", str(drive), str(run_dir), "--json", str(nowhere), tmp_path=tmp_path)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 1 and len(lines) == 1, res.stderr
+    assert lines[0] == f"dr-fg: error: {nowhere}: No such file or directory"
 
     res = dr_fg("view", str(run_dir), "--save", str(tmp_path / "x.rrd"), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr
