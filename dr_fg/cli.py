@@ -390,7 +390,29 @@ def _calibration_notes(metrics: dict) -> list[str]:
                 "as off its growing-history fit: what it calibrates has probably drifted since, and the fit "
                 f"reports the old value ({remedy}; README, long drives)"
             )
-    return notes
+    return notes + _refinement_notes(cal)
+
+
+def _refinement_notes(cal: dict) -> list[str]:
+    """With ``[wheel_scale] refine_with_tc``: the refined scale against the paper's fit, or that too
+    few TC windows were accepted for it (the paper's fit then stands)."""
+    if "wheel_scale_tc_windows" not in cal:
+        return []
+    n, refined, paper = cal["wheel_scale_tc_windows"], cal.get("wheel_scale_tc"), cal.get("wheel_scale")
+    if refined is None:
+        return [
+            f"note: [wheel_scale] refine_with_tc found {n} accepted TC windows, fewer than tc_min_windows: "
+            "the staged wheel scale is the paper's fit"
+        ]
+    against = (
+        f"the paper's fit {paper:.5f}, {100.0 * (refined / paper - 1.0):+.3f} %"
+        if isinstance(paper, float)
+        else "the paper's fit had no references"
+    )
+    return [
+        f"note: the staged wheel scale is refined by {n} TC windows to {refined:.5f} ({against}), in force "
+        f"from {cal['wheel_scale_tc_in_force_s']:.1f} s ([wheel_scale] refine_with_tc)"
+    ]
 
 
 def _mounting_notes(diagnostics: dict) -> list[str]:

@@ -297,6 +297,25 @@ def test_the_table_notes_a_calibration_without_references(capsys):
     assert "note:" not in capsys.readouterr().out
 
 
+def test_the_table_notes_the_refined_wheel_scale(capsys):
+    """Seed 8 with [wheel_scale] refine_with_tc (measured): 1188 windows, 1.03841 against the paper's
+    1.03874; and a drive where too few windows were accepted says that the paper's fit stands."""
+    cal = {"wheel_scale": 1.0387378, "wheel_scale_tc": 1.0384086, "wheel_scale_tc_windows": 1188}
+    cal["wheel_scale_tc_in_force_s"] = 11.0
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "calibration": cal})
+    out = " ".join(capsys.readouterr().out.split())
+    assert (
+        "note: the staged wheel scale is refined by 1188 TC windows to 1.03841 (the paper's fit 1.03874, "
+        "-0.032 %), in force from 11.0 s ([wheel_scale] refine_with_tc)"
+    ) in out
+    cal |= {"wheel_scale_tc": None, "wheel_scale_tc_windows": 12, "wheel_scale_tc_in_force_s": None}
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "calibration": cal})
+    out = " ".join(capsys.readouterr().out.split())
+    assert "refine_with_tc found 12 accepted TC windows, fewer than tc_min_windows: the staged wheel" in out
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "calibration": {"wheel_scale": 1.03}})
+    assert "note:" not in capsys.readouterr().out
+
+
 @pytest.mark.parametrize(("late", "noted"), [(750, True), (374, False), (19, False)])
 def test_the_table_notes_a_calibration_locked_out_by_its_history(capsys, late, noted):
     """Nagoya (19 minutes): the gyro-bias fit turned away 750 of its last 750 candidate headings."""
