@@ -376,9 +376,9 @@ def _calibration_notes(metrics: dict) -> list[str]:
         ("gyro_bias_radps", "gyro bias", "yaw rate"),
     ):
         if isinstance(cal.get(key), str):
-            notes.append(
-                f"note: the staged {what} is {cal[key]}; the staged methods use the CAN {stream} as it is"
-            )
+            refined = key == "wheel_scale" and cal.get("wheel_scale_tc") is not None
+            uses = "the scale the TC windows give (below)" if refined else f"the CAN {stream} as it is"
+            notes.append(f"note: the staged {what} is {cal[key]}; the staged methods use {uses}")
     for key, what, remedy in (
         ("wheel_scale", "wheel-scale", "dr-fg info compares the CAN speed with the Doppler speed"),
         ("gyro_bias", "gyro-bias", "[gyro_bias] bias_walk_radps = 1.75e-5 in a --config file tracks it"),
@@ -409,8 +409,10 @@ def _refinement_notes(cal: dict) -> list[str]:
         if isinstance(paper, float)
         else "the paper's fit had no references"
     )
+    passes = cal.get("wheel_scale_tc_passes", 1)
+    windows = f"{n} TC windows" + (f" (the last of {passes} passes)" if passes > 1 else "")
     return [
-        f"note: the staged wheel scale is refined by {n} TC windows to {refined:.5f} ({against}), in force "
+        f"note: the staged wheel scale is refined by {windows} to {refined:.5f} ({against}), in force "
         f"from {cal['wheel_scale_tc_in_force_s']:.1f} s ([wheel_scale] refine_with_tc)"
     ]
 

@@ -138,7 +138,7 @@ class RunContext:
         if "calibration" not in self._cache:
             cal = calibrate(self.drive, self.gnss, self.config)
             if self.config.wheel_scale.refine_with_tc:
-                cal = refined_by_tc(cal, run_tc_heading(self, *calibrated_can(self.drive.can, cal)), self)
+                cal = refined_by_tc(cal, self)
             self._cache["calibration"] = cal
         return self._cache["calibration"]
 
@@ -361,23 +361,35 @@ def calibrated_can(can: CanLog, cal: Calibration) -> tuple[np.ndarray, np.ndarra
     )
 
 
-def refined_by_tc(cal: Calibration, tc: TcHeadingResult, ctx: RunContext) -> Calibration:
-    """``cal`` with its wheel scale refined by the accepted windows of a TC pass made with it
-    (:func:`dr_fg.staged.tc_scale.refine_wheel_scale`); the diagnostics give the paper's final scale,
-    the refined one and the windows it rests on."""
-    ref = refine_wheel_scale(
-        ctx.t_can_s,
-        cal.wheel_scale,
-        tc.t_gps_s,
-        tc.speed_scale_error,
-        tc.accepted,
-        min_windows=ctx.config.wheel_scale.tc_min_windows,
-    )
+def refined_by_tc(cal: Calibration, ctx: RunContext) -> Calibration:
+    """``cal`` with its wheel scale refined by the accepted windows of ``[wheel_scale] tc_passes`` TC
+    passes, each made with the scale the one before gave (:func:`dr_fg.staged.tc_scale.refine_wheel_scale`;
+    a pass with too few windows ends them). The diagnostics keep the paper's final scale and give the
+    refined one, the windows of its last pass and the passes made."""
     diagnostics = dict(cal.diagnostics)
-    diagnostics["wheel_scale_tc"] = _finite(ref.final)
-    diagnostics["wheel_scale_tc_windows"] = ref.n_windows
-    diagnostics["wheel_scale_tc_in_force_s"] = _finite(ref.t_in_force_s - ctx.t_can_s[0])
-    return replace(cal, wheel_scale=ref.wheel_scale, diagnostics=diagnostics)
+    found = {"wheel_scale_tc": None, "wheel_scale_tc_windows": 0, "wheel_scale_tc_in_force_s": None}
+    found["wheel_scale_tc_passes"] = 0
+    for done in range(1, ctx.config.wheel_scale.tc_passes + 1):
+        tc = run_tc_heading(ctx, *calibrated_can(ctx.drive.can, cal))
+        ref = refine_wheel_scale(
+            ctx.t_can_s,
+            cal.wheel_scale,
+            tc.t_gps_s,
+            tc.speed_scale_error,
+            tc.accepted,
+            min_windows=ctx.config.wheel_scale.tc_min_windows,
+        )
+        if not np.isfinite(ref.final):
+            found["wheel_scale_tc_windows"] = found["wheel_scale_tc_windows"] or ref.n_windows
+            break
+        found = {
+            "wheel_scale_tc": ref.final,
+            "wheel_scale_tc_windows": ref.n_windows,
+            "wheel_scale_tc_in_force_s": _finite(ref.t_in_force_s - ctx.t_can_s[0]),
+            "wheel_scale_tc_passes": done,
+        }
+        cal = replace(cal, wheel_scale=ref.wheel_scale)
+    return replace(cal, diagnostics=diagnostics | found)
 
 
 def run_tc_heading(ctx: RunContext, wheel: np.ndarray, yaw_rate: np.ndarray) -> TcHeadingResult:

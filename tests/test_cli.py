@@ -295,6 +295,13 @@ def test_the_table_notes_a_calibration_without_references(capsys):
     metrics["calibration"] = {"wheel_scale": 1.03, "gyro_bias_radps": -0.003}
     _print_table(metrics)
     assert "note:" not in capsys.readouterr().out
+    # with [wheel_scale] refine_with_tc the TC windows give the scale even without the paper's fit
+    refined = {"wheel_scale_tc": 1.0288, "wheel_scale_tc_windows": 1042, "wheel_scale_tc_in_force_s": 11.0}
+    metrics["calibration"] = {"wheel_scale": reason, "gyro_bias_radps": -0.003} | refined
+    _print_table(metrics)
+    out = " ".join(capsys.readouterr().out.split())
+    assert f"the staged wheel scale is {reason}; the staged methods use the scale the TC windows give" in out
+    assert "refined by 1042 TC windows to 1.02880 (the paper's fit had no references)" in out
 
 
 def test_the_table_notes_the_refined_wheel_scale(capsys):
@@ -308,6 +315,11 @@ def test_the_table_notes_the_refined_wheel_scale(capsys):
         "note: the staged wheel scale is refined by 1188 TC windows to 1.03841 (the paper's fit 1.03874, "
         "-0.032 %), in force from 11.0 s ([wheel_scale] refine_with_tc)"
     ) in out
+    cal["wheel_scale_tc_passes"] = 3
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "calibration": cal})
+    assert "refined by 1188 TC windows (the last of 3 passes) to 1.03841" in " ".join(
+        capsys.readouterr().out.split()
+    )
     cal |= {"wheel_scale_tc": None, "wheel_scale_tc_windows": 12, "wheel_scale_tc_in_force_s": None}
     _print_table({"drive": SCORED_DRIVE, "methods": {}, "calibration": cal})
     out = " ".join(capsys.readouterr().out.split())

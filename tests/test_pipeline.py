@@ -88,6 +88,21 @@ def test_each_epochs_tc_verdict_is_kept_and_agrees_with_the_drive(open_sky, open
     assert np.median(windows) == pytest.approx(1.0 / truth["wheel_scale"], rel=1e-3)
 
 
+def test_too_few_tc_windows_leave_the_paper_s_wheel_scale(open_sky, open_sky_run, tmp_path):
+    """[wheel_scale] refine_with_tc with more windows asked for than the drive has: no pass refines,
+    the scale is the paper's, and the diagnostics say how many windows there were."""
+    cfg = RunConfig.build(
+        methods=("imu+gps-tc",), wheel_scale={"refine_with_tc": True, "tc_min_windows": 10**6}
+    )
+    run = Pipeline(open_sky, cfg).run(tmp_path)
+    cal = run.metrics["calibration"]
+    assert cal["wheel_scale_tc"] is None and cal["wheel_scale_tc_passes"] == 0
+    assert 0 < cal["wheel_scale_tc_windows"] < 10**6
+    ours, paper = (read_results(r.out_dir).states["calibration"] for r in (run, open_sky_run))
+    np.testing.assert_array_equal(ours.series["wheel_scale"], paper.series["wheel_scale"])
+    assert run.metrics["methods"] == open_sky_run.metrics["methods"]
+
+
 def test_a_gyro_scale_error_is_calibrated_away(tmp_path):
     """The open-sky drive with its yaw rate 2 % off in scale: with ``[gyro_bias] scale_prior_sigma``
     set, the calibration's scale correction comes out within 0.2 % of -0.02 / 1.02 and ``imu+gps-tc``

@@ -75,3 +75,24 @@ def test_the_tc_refined_wheel_scale_betters_the_paper_s(drive_and_run, tmp_path)
     assert cal["wheel_scale"] == run.metrics["calibration"]["wheel_scale"]  # the paper's fit, as before
     ours, before = (r.metrics["methods"]["imu+gps-tc"]["error_per_100m_m"] for r in (refined, run))
     assert ours < before
+
+
+def test_more_tc_passes_find_the_scale_that_the_paper_s_fit_could_not(drive_and_run, tmp_path):
+    """With no conventional reference (the paper's fit switched off by an impossible minimum speed) the
+    CAN speed is 3.7 % (seed 0) and 3.8 % (seed 8) off. Each TC pass holds eps to a prior about the
+    scale it is given, so one pass keeps part of that; ``tc_passes = 3`` refines the refined scale.
+    Measured: seed 0 -1.003 % -> -0.096 % (1.759 -> 1.039 m per 100 m), seed 8 -0.874 % -> -0.034 %
+    (1.211 -> 0.621)."""
+    path, _ = drive_and_run
+    truth = 1.0 / json.loads((path / "truth" / "sensors.json").read_text())["wheel_scale"]
+    runs = {}
+    for passes in (1, 3):
+        settings = {"refine_with_tc": True, "min_speed_mps": 1000.0, "tc_passes": passes}
+        cfg = RunConfig.build(methods=("imu+gps-tc",), wheel_scale=settings)
+        runs[passes] = Pipeline(path, cfg).run(tmp_path / str(passes)).metrics
+    assert isinstance(runs[1]["calibration"]["wheel_scale"], str)  # the paper's fit found nothing
+    off = {n: abs(r["calibration"]["wheel_scale_tc"] / truth - 1.0) for n, r in runs.items()}
+    assert runs[3]["calibration"]["wheel_scale_tc_passes"] == 3
+    assert off[3] < 1.5e-3 and off[3] < off[1] / 5
+    errors = {n: r["methods"]["imu+gps-tc"]["error_per_100m_m"] for n, r in runs.items()}
+    assert errors[3] < errors[1]

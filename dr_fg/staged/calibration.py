@@ -68,6 +68,9 @@ class WheelScaleConfig(StagedConfig):
     # tc_min_windows windows are in it (README, "The wheel scale refined by the TC windows").
     refine_with_tc: bool = False
     tc_min_windows: int = Field(50, ge=1)
+    # Each TC pass holds eps to a prior about the scale it is given, so one pass keeps part of the error
+    # (most of it where the paper's fit found no references); more passes refine the refined scale.
+    tc_passes: int = Field(1, ge=1)
 
 
 @dataclass(frozen=True)
