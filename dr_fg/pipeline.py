@@ -133,12 +133,14 @@ class RunContext:
         return self.gnss.rx.first_fix_enu_m(self.drive.origin)
 
     def calibration(self) -> Calibration:
-        """The paper's calibration, its wheel scale refined by a first TC pass where
-        ``[wheel_scale] refine_with_tc`` asks for it."""
+        """The paper's calibration, its wheel scale refined by TC passes where ``[wheel_scale]
+        refine_with_tc`` asks for it."""
         if "calibration" not in self._cache:
             cal = calibrate(self.drive, self.gnss, self.config)
             if self.config.wheel_scale.refine_with_tc:
-                cal = refined_by_tc(cal, self)
+                cal, tc = refined_by_tc(cal, self)
+                if tc is not None:  # the last pass ran on the final calibration: the methods' TC heading
+                    self._cache["tc"] = tc
             self._cache["calibration"] = cal
         return self._cache["calibration"]
 
@@ -361,14 +363,15 @@ def calibrated_can(can: CanLog, cal: Calibration) -> tuple[np.ndarray, np.ndarra
     )
 
 
-def refined_by_tc(cal: Calibration, ctx: RunContext) -> Calibration:
+def refined_by_tc(cal: Calibration, ctx: RunContext) -> tuple[Calibration, TcHeadingResult | None]:
     """``cal`` with its wheel scale refined by the accepted windows of ``[wheel_scale] tc_passes`` TC
     passes, each made with the scale the one before gave (:func:`dr_fg.staged.tc_scale.refine_wheel_scale`;
     a pass with too few windows ends them). The diagnostics keep the paper's final scale and give the
-    refined one, the windows of its last pass and the passes made."""
-    diagnostics = dict(cal.diagnostics)
+    refined one, the windows of its last pass and the passes made. Also returns the TC heading of a pass
+    that refined nothing (it ran on the returned calibration, so the methods can take it), else None."""
     found = {"wheel_scale_tc": None, "wheel_scale_tc_windows": 0, "wheel_scale_tc_in_force_s": None}
     found["wheel_scale_tc_passes"] = 0
+    unchanged = None
     for done in range(1, ctx.config.wheel_scale.tc_passes + 1):
         tc = run_tc_heading(ctx, *calibrated_can(ctx.drive.can, cal))
         ref = refine_wheel_scale(
@@ -381,6 +384,7 @@ def refined_by_tc(cal: Calibration, ctx: RunContext) -> Calibration:
         )
         if not np.isfinite(ref.final):
             found["wheel_scale_tc_windows"] = found["wheel_scale_tc_windows"] or ref.n_windows
+            unchanged = tc
             break
         found = {
             "wheel_scale_tc": ref.final,
@@ -389,7 +393,7 @@ def refined_by_tc(cal: Calibration, ctx: RunContext) -> Calibration:
             "wheel_scale_tc_passes": done,
         }
         cal = replace(cal, wheel_scale=ref.wheel_scale)
-    return replace(cal, diagnostics=diagnostics | found)
+    return replace(cal, diagnostics=cal.diagnostics | found), unchanged
 
 
 def run_tc_heading(ctx: RunContext, wheel: np.ndarray, yaw_rate: np.ndarray) -> TcHeadingResult:

@@ -1,7 +1,8 @@
 """The paper's wheel-scale references on simulated drives: how far off they are, and what a fit makes of them.
 
 For each drive, the conventional Doppler speeds that the staged calibration accepts as wheel-scale
-references (the run's defaults, or a ``--config`` file) are compared with the reference speed at their
+references (the run's defaults, or a ``--config`` file; the CAN stamps shifted as the run shifts them) are
+compared with the reference speed at their
 epochs. A reference "used a reflected signal" when one of the satellites of its fix arrived by a
 reflection (``truth/gnss_truth.npz``: NLOS). Printed per drive: the references and the distinct seconds
 they come from, the scale of the paper's least-squares fit and of the median speed ratio against the
@@ -23,7 +24,14 @@ from dr_fg.cli import config_values
 from dr_fg.errors import DataError, DrFgError
 from dr_fg.io import load_drive
 from dr_fg.io.results_reader import read_drive_truth
-from dr_fg.pipeline import RunConfig, accepted_conventional, reference_series
+from dr_fg.pipeline import (
+    RunConfig,
+    accepted_conventional,
+    applied_can_time_offset,
+    can_checks,
+    can_shifted,
+    reference_series,
+)
 from dr_fg.products import gnss_products
 from dr_fg.sim.raytrace import PATH_NLOS
 from dr_fg.staged.calibration import fit_wheel_scale
@@ -46,6 +54,7 @@ def drive_budget(drive_path: Path, config: RunConfig) -> dict:
     if truth is None or drive.reference is None:
         raise DataError("needs truth/gnss_truth.npz and reference.csv (a simulated drive)", drive_path)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin, velocity_config=config.velocity)
+    drive = can_shifted(drive, applied_can_time_offset(can_checks(drive, gnss, config)[1], config))
     fixes, _, body_speed, _ = accepted_conventional(drive, gnss, config, drive.can.yaw_rate_radps)
     speed, _ = reference_series(fixes, body_speed)
     v, can = gnss.velocity, drive.can

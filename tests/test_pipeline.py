@@ -12,7 +12,8 @@ import pytest
 from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
 from dr_fg.io import load_drive, read_tum
 from dr_fg.io.results_reader import read_results
-from dr_fg.pipeline import Pipeline, RunConfig
+from dr_fg.pipeline import Pipeline, RunConfig, RunContext
+from dr_fg.products import gnss_products
 from dr_fg.sim import simulate
 from dr_fg.staged.tc_heading import TcReason
 from dr_fg.trajectory import Trajectory
@@ -101,6 +102,24 @@ def test_too_few_tc_windows_leave_the_paper_s_wheel_scale(open_sky, open_sky_run
     ours, paper = (read_results(r.out_dir).states["calibration"] for r in (run, open_sky_run))
     np.testing.assert_array_equal(ours.series["wheel_scale"], paper.series["wheel_scale"])
     assert run.metrics["methods"] == open_sky_run.metrics["methods"]
+
+
+@pytest.mark.parametrize(("min_windows", "passes", "calls"), [(10**6, 2, 1), (50, 1, 2), (50, 2, 3)])
+def test_each_tc_pass_runs_once(open_sky, monkeypatch, min_windows, passes, calls):
+    """A pass that refines nothing ran on the final calibration, and the methods take its TC heading
+    rather than running the same pass again; each pass that refines needs one more."""
+    import dr_fg.pipeline as pipeline
+
+    ran = []
+    original = pipeline.run_tc_heading
+    monkeypatch.setattr(pipeline, "run_tc_heading", lambda *a: ran.append(1) or original(*a))
+    settings = {"refine_with_tc": True, "tc_min_windows": min_windows, "tc_passes": passes}
+    cfg = RunConfig.build(methods=("imu+gps-tc",), wheel_scale=settings)
+    drive = load_drive(open_sky)
+    ctx = RunContext(drive, cfg, gnss_products(drive.gnss, drive.ephemerides, drive.origin))
+    ctx.calibration()
+    ctx.tc()
+    assert len(ran) == calls
 
 
 def test_a_gyro_scale_error_is_calibrated_away(tmp_path):

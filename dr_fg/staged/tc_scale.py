@@ -1,9 +1,10 @@
 """The wheel-speed scale refined by the TC heading's own windows (beyond the paper; off by default).
 
 The paper's scale (3.3, :mod:`dr_fg.staged.calibration`) fits the wheel speed to the conventional Doppler
-speed, and only epochs with a conventional fix that passes its tests give a reference: on the simulated
-Shinjuku drives 3 to 28 distinct seconds of a 500 m drive. Those few references leave the scale
-0.1-0.3 % off, which is most of the staged methods' along-track error per 100 m. Every TC window solves
+speed, and only epochs with a conventional fix that passes its tests give a reference: on simulated
+Shinjuku seeds 0-19, 2 to 28 distinct seconds of a 500 m drive. Those few references leave the scale
+0.10 % off on average and up to 0.29 %, on some drives most of the staged methods' along-track error
+per 100 m (``scripts/wheel_scale_budget.py``). Every TC window solves
 for the remaining scale error ``eps`` of the speed it was given (:mod:`dr_fg.staged.tc_heading`), from
 the raw pseudorange rates of every satellite over seconds, and the windows are accepted on many more
 epochs. Each accepted window at time ``t_j`` thus measures the scale ``s_j = scale(t_j) * (1 + eps_j)``.
