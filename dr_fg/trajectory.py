@@ -97,7 +97,8 @@ class Trajectory:
         if outside.any():
             i = int(np.flatnonzero(outside)[0])
             raise DataError(
-                f"time {t_s[i]!r} is outside the trajectory's span [{self.t_s[0]!r}, {self.t_s[-1]!r}]",
+                f"time {float(t_s[i])!r} is outside the trajectory's span "
+                f"[{float(self.t_s[0])!r}, {float(self.t_s[-1])!r}]",
                 epoch=i,
             )
 

@@ -232,7 +232,8 @@ def test_nan_in_can(spec):
 def test_can_time_does_not_increase(spec):
     path = spec.root / "can.csv"
     replace_row(path, 7, f"{spec.can_t_s[4]:.3f},5.0,0.002,5")  # row 7 holds sample 5; repeat sample 4's t
-    expect_data_error(load_error(spec.root), path, "time does not increase", row=7)
+    t4 = float(f"{spec.can_t_s[4]:.3f}")  # the values as plain numbers, not numpy reprs
+    expect_data_error(load_error(spec.root), path, f"time does not increase ({t4!r} then {t4!r})", row=7)
 
 
 def test_frame_time_does_not_increase(spec):

@@ -94,7 +94,7 @@ def test_comments_and_tabs_are_read_and_rows_count_them(tmp_path):
         ("1 0 0 0 0 0 0 1\n2 0 0 x 0 0 0 1\n", "column 'z': 'x' is not a number", 3),
         ("1 0 0 0 0 0 0 1\n2 0 nan 0 0 0 0 1\n", "column 'y' is not finite", 3),
         ("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 0.9\n", "quaternion norm", 3),
-        ("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "time does not increase", 3),
+        ("1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "time does not increase (1.0 then 1.0)", 3),
     ],
 )
 def test_bad_tum_rows(tmp_path, body, fragment, row):

@@ -59,7 +59,9 @@ def check_time(t_s: np.ndarray, path: Path | None, what: str, first_row: int = 2
     if bad.size:
         i = int(bad[0]) + 1
         raise DataError(
-            f"{what}: time does not increase ({t_s[i - 1]!r} then {t_s[i]!r})", path, row=i + first_row
+            f"{what}: time does not increase ({float(t_s[i - 1])!r} then {float(t_s[i])!r})",
+            path,
+            row=i + first_row,
         )
 
 

@@ -107,7 +107,9 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     bad = np.flatnonzero(np.diff(t_s) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
-        raise DataError(f"time does not increase ({t_s[i - 1]!r} then {t_s[i]!r})", path, row=int(rows[i]))
+        raise DataError(
+            f"time does not increase ({float(t_s[i - 1])!r} then {float(t_s[i])!r})", path, row=int(rows[i])
+        )
     return t_s, p, Rotation.from_quat(q / norm[:, None]).as_matrix()
 
 

@@ -88,7 +88,7 @@ def write_obs(
     if too_big.any():
         e, s, k = np.argwhere(too_big)[0]
         raise DataError(
-            f"{_OBS_TYPES[k]} of G{obs.prn[s]:02d} = {values[e, s, k]!r} does not fit F14.3",
+            f"{_OBS_TYPES[k]} of G{obs.prn[s]:02d} = {float(values[e, s, k])!r} does not fit F14.3",
             path,
             epoch=float(obs.t_gps_s[e]),
         )

@@ -112,7 +112,9 @@ def read_trajectory(path: str | Path) -> Trajectory:
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         raise DataError(
-            f"time does not increase ({t[bad[0]]!r} then {t[bad[0] + 1]!r})", path, row=int(bad[0]) + 3
+            f"time does not increase ({float(t[bad[0]])!r} then {float(t[bad[0] + 1])!r})",
+            path,
+            row=int(bad[0]) + 3,
         )
     if t.size < 4:
         raise DataError(f"a trajectory needs at least 4 rows, got {t.size}", path)

@@ -72,7 +72,7 @@ class Buildings:
         _check_finite("Buildings.height_m", h)
         bad = np.flatnonzero(h <= 0)
         if bad.size:
-            raise DataError(f"building {bad[0]} has non-positive height {h[bad[0]]!r} m")
+            raise DataError(f"building {bad[0]} has non-positive height {float(h[bad[0]])!r} m")
         edge = np.roll(fp, -1, axis=1) - fp
         nxt = np.roll(edge, -1, axis=1)
         turn = edge[:, :, 0] * nxt[:, :, 1] - edge[:, :, 1] * nxt[:, :, 0]
@@ -163,7 +163,7 @@ class Road:
         _check_finite("Road.width_m", w)
         bad = np.flatnonzero(w <= 0)
         if bad.size:
-            raise DataError(f"road vertex {bad[0]} has non-positive width {w[bad[0]]!r} m")
+            raise DataError(f"road vertex {bad[0]} has non-positive width {float(w[bad[0]])!r} m")
         bad = np.flatnonzero(np.linalg.norm(np.diff(c, axis=0), axis=1) <= 0)
         if bad.size:
             raise DataError(f"road vertices {bad[0]} and {bad[0] + 1} coincide")
