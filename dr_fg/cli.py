@@ -498,9 +498,30 @@ def evaluate(
             help="Also write every figure (per piece: error, along- and cross-track) to this JSON file.",
         ),
     ] = None,
+    time_offset: Annotated[
+        float,
+        typer.Option(
+            help="Seconds added to every time of the TUM files, e.g. the drive's first GPS second for "
+            "times counted from its start."
+        ),
+    ] = 0.0,
+    align_start: Annotated[
+        bool,
+        typer.Option(
+            "--align-start",
+            help="Move each trajectory onto the reference's position and yaw at its first compared time "
+            "(for one held in its own level frame, z up).",
+        ),
+    ] = False,
 ) -> None:
     """Score TUM trajectories (from dr-fg or any other tool) against a drive's reference."""
-    from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
+    from dr_fg.evaluate import (
+        align_at_reference_start,
+        evaluate_trajectory,
+        overlap_problem,
+        reference_trajectory,
+        shift_time,
+    )
     from dr_fg.io import load_drive, read_tum
     from dr_fg.io.results import write_json
     from dr_fg.trajectory import Trajectory
@@ -517,12 +538,36 @@ def evaluate(
     ref = reference_trajectory(loaded.reference)
     scored = {}
     for f in files:
-        name = f.stem.removeprefix("trajectory_")
-        scored[name] = evaluate_trajectory(Trajectory(*read_tum(f)), ref)
+        est = shift_time(Trajectory(*read_tum(f)), time_offset)
+        problem = overlap_problem(est, ref)
+        if problem is not None:
+            raise DataError(problem, f)
+        if align_start:
+            est = align_at_reference_start(est, ref)
+        scored[f.stem.removeprefix("trajectory_")] = evaluate_trajectory(est, ref)
     _print_table({"drive": {"name": loaded.name}, "methods": scored})
+    for line in _coverage_notes(scored):
+        typer.echo(line)
     if json_out is not None:
-        write_json(json_out, {"drive": {"name": loaded.name, "path": str(loaded.path)}, "methods": scored})
+        drive_info = {"name": loaded.name, "path": str(loaded.path)}
+        options = {"time_offset_s": time_offset, "align_start": align_start}
+        write_json(json_out, {"drive": drive_info, "options": options, "methods": scored})
         typer.echo(f"wrote {json_out}")
+
+
+COVERAGE_NOTE_M = 1.0
+"""A trajectory that leaves more reference path than this unscored (m) is noted under the table."""
+
+
+def _coverage_notes(scored: dict) -> list[str]:
+    """A line per trajectory whose span leaves part of the reference unscored."""
+    return [
+        f"note: {name} is scored on {m['path_length_m']:.1f} m of the reference's "
+        f"{m['path_length_m'] + m['ref_outside_path_m']:.1f} m: its "
+        f"times leave {m['ref_outside_path_m']:.1f} m ({m['n_ref_outside']} reference samples) outside"
+        for name, m in scored.items()
+        if m["ref_outside_path_m"] > COVERAGE_NOTE_M
+    ]
 
 
 @app.command()

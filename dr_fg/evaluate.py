@@ -19,6 +19,10 @@ distance ``d`` is at the time where the (piecewise linear) reference path reache
 - **heading error**: ``wrap(yaw_est - yaw_ref)`` against distance; RMS and max of its magnitude.
 - **availability**: the fraction of GNSS epochs with an accepted absolute heading, per number of
   visible satellites.
+
+A trajectory written by another tool may count time from its own start, or hold its poses in its own
+level frame: :func:`shift_time` and :func:`align_at_reference_start` put it on the reference's time and
+start pose, and :func:`overlap_problem` says why one shares no time with the reference.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import numpy as np
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
 from dr_fg.io.containers import Reference
-from dr_fg.trajectory import Trajectory
+from dr_fg.trajectory import Trajectory, align_start
 
 PIECE_LENGTH_M = 100.0
 """The paper's piece length for the error per 100 m."""
@@ -80,12 +84,10 @@ def compare(est: Trajectory, ref: Trajectory) -> Comparison:
     """Interpolate ``est`` at the reference times inside its span (at least two are required)."""
     est.check()
     ref.check()
+    problem = overlap_problem(est, ref)
+    if problem is not None:
+        raise DataError(f"estimate: {problem}")
     inside = (ref.t_s >= est.t_s[0]) & (ref.t_s <= est.t_s[-1])
-    if inside.sum() < 2:
-        raise DataError(
-            f"estimate [{est.t_s[0]!r}, {est.t_s[-1]!r}] and reference [{ref.t_s[0]!r}, {ref.t_s[-1]!r}] "
-            "share fewer than two reference times"
-        )
     t = ref.t_s[inside]
     ref_en = ref.p_enu_m[inside, :2]
     distance = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ref_en, axis=0), axis=1))])
@@ -98,6 +100,46 @@ def compare(est: Trajectory, ref: Trajectory) -> Comparison:
         est_yaw_rad=est.yaw_at(t),
         n_ref_outside=int((~inside).sum()),
     )
+
+
+def shift_time(est: Trajectory, offset_s: float) -> Trajectory:
+    """``est`` with ``offset_s`` (s) added to every time: e.g. the drive's first GPS second for a file
+    that counts time from the start of the drive."""
+    if not np.isfinite(offset_s):
+        raise DataError(f"time offset must be finite, got {offset_s!r}")
+    return Trajectory(est.t_s + offset_s, est.p_enu_m, est.R_enu_body)
+
+
+def align_at_reference_start(est: Trajectory, ref: Trajectory) -> Trajectory:
+    """``est`` from the first reference time inside its span on, moved rigidly (a rotation about up
+    and a translation) onto the reference's position and yaw there.
+
+    For a trajectory held in its own level frame (z up, body x forward), as a relative odometry writes
+    it; the comparison then starts from the true pose, as the paper's error per 100 m does at every
+    piece (where it resets the position but not the heading).
+    """
+    c = compare(est, ref)
+    t0 = c.t_s[0]
+    start = est.interpolate(np.concatenate([[t0], est.t_s[est.t_s > t0]]))
+    i0 = int(np.searchsorted(ref.t_s, t0))
+    return align_start(start, p0_enu_m=ref.p_enu_m[i0], yaw0_rad=float(ref.yaw_rad[i0]))
+
+
+def overlap_problem(est: Trajectory, ref: Trajectory) -> str | None:
+    """Why ``est`` shares too little time with ``ref`` to be scored (None if it shares enough): its
+    span and the reference's, and, for times that fit the drive's duration from 0, the offset that
+    puts them on the reference's time."""
+    inside = (ref.t_s >= est.t_s[0]) & (ref.t_s <= est.t_s[-1])
+    if inside.sum() >= 2:
+        return None
+    t0, t1 = float(ref.t_s[0]), float(ref.t_s[-1])
+    msg = (
+        f"times {float(est.t_s[0]):.3f}-{float(est.t_s[-1]):.3f} s share fewer than two samples with the "
+        f"reference's {t0:.3f}-{t1:.3f} s"
+    )
+    if est.t_s[0] >= -1.0 and est.t_s[-1] <= (t1 - t0) + 1.0 and t0 > t1 - t0:
+        msg += f" (times from the drive's start? --time-offset {t0:.3f} puts them on the reference's)"
+    return msg
 
 
 def _pieces(c: Comparison, est: Trajectory, piece_length_m: float) -> PieceErrors:
@@ -175,7 +217,8 @@ def evaluate_trajectory(est: Trajectory, ref: Trajectory, *, piece_length_m: flo
     Keys: ``error_per_100m_m`` (mean piece error), ``error_per_piece_m`` (list) and its components
     ``along_track_per_piece_m`` and ``cross_track_per_piece_m`` (lists, signed), ``n_pieces``,
     ``final_error_m`` and ``max_error_m`` (accumulated error), ``heading_rms_deg``, ``heading_max_deg``,
-    ``path_length_m`` (compared reference path), ``n_ref_outside``.
+    ``path_length_m`` (compared reference path), ``n_ref_outside`` and ``ref_outside_path_m`` (the
+    reference samples, and the horizontal reference path, outside the estimate's span: not scored).
     """
     c = compare(est, ref)
     pieces = _pieces(c, est, piece_length_m)
@@ -193,4 +236,9 @@ def evaluate_trajectory(est: Trajectory, ref: Trajectory, *, piece_length_m: flo
         "heading_max_deg": float(dh_deg.max()),
         "path_length_m": float(c.distance_m[-1]),
         "n_ref_outside": c.n_ref_outside,
+        "ref_outside_path_m": max(_path_length_m(ref.p_enu_m[:, :2]) - float(c.distance_m[-1]), 0.0),
     }
+
+
+def _path_length_m(en_m: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(en_m, axis=0), axis=1).sum())

@@ -130,3 +130,15 @@ class Trajectory:
         """The poses with ``t_min_s <= t <= t_max_s``."""
         keep = (self.t_s >= t_min_s) & (self.t_s <= t_max_s)
         return Trajectory(self.t_s[keep], self.p_enu_m[keep], self.R_enu_body[keep])
+
+
+def align_start(traj: Trajectory, *, p0_enu_m, yaw0_rad: float) -> Trajectory:
+    """Move ``traj`` rigidly so its first pose is at ``p0_enu_m`` (3,) with yaw ``yaw0_rad``: rotation
+    about up by ``yaw0 - yaw_0`` about the first position, then translation."""
+    traj.check()
+    p0 = np.asarray(p0_enu_m, dtype=float).ravel()
+    if p0.shape != (3,) or not np.isfinite(p0).all() or not np.isfinite(yaw0_rad):
+        raise DataError(f"initial pose must be a finite 3-D position and a yaw, got {p0}, {yaw0_rad}")
+    Rz = rot_zyx(yaw0_rad - traj.yaw_rad[0], 0.0, 0.0)
+    p = (traj.p_enu_m - traj.p_enu_m[0]) @ Rz.T + p0
+    return Trajectory(traj.t_s.copy(), p, np.einsum("ij,njk->nik", Rz, traj.R_enu_body))

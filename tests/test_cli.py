@@ -14,6 +14,8 @@ from drive_factory import make_drive, replace_row, write_toml
 
 from dr_fg import __version__
 from dr_fg.cli import _print_table
+from dr_fg.frames import rot_zyx
+from dr_fg.io.results import read_tum, write_tum
 
 
 def dr_fg(*args: str, tmp_path) -> subprocess.CompletedProcess:
@@ -184,6 +186,27 @@ def test_simulate_run_evaluate_view_report(tmp_path):
             np.testing.assert_allclose(scored[method][key], metrics["methods"][method][key], atol=1e-5)
         split = np.hypot(scored[method]["along_track_per_piece_m"], scored[method]["cross_track_per_piece_m"])
         np.testing.assert_allclose(split, scored[method]["error_per_piece_m"], rtol=1e-9)
+    # another tool's file: times from the drive's start, poses in its own level frame
+    t, pos, R = read_tum(run_dir / "trajectory_vo.tum")
+    Rz = rot_zyx(2.0, 0.0, 0.0)
+    write_tum(tmp_path / "theirs.tum", t - t[0], (pos - pos[0]) @ Rz.T, Rz @ R)
+    res = dr_fg("evaluate", str(drive), str(tmp_path / "theirs.tum"), tmp_path=tmp_path)
+    assert res.returncode == 1 and f"--time-offset {t[0]:.3f}" in res.stderr, res.stderr
+    figures = {}
+    for name, extra in (("trajectory_vo.tum", []), ("theirs.tum", ["--time-offset", repr(float(t[0]))])):
+        out = tmp_path / f"{name}.json"
+        args = ("evaluate", str(drive), str(tmp_path / name if extra else run_dir / name), "--align-start")
+        res = dr_fg(*args, *extra, "--json", str(out), tmp_path=tmp_path)
+        assert res.returncode == 0, res.stderr
+        figures[name] = json.loads(out.read_text())["methods"]
+    ours, theirs = figures["trajectory_vo.tum"]["vo"], figures["theirs.tum"]["theirs"]
+    for key in ("error_per_100m_m", "final_error_m", "heading_rms_deg", "path_length_m"):
+        assert theirs[key] == pytest.approx(ours[key], abs=1e-5), key
+    # a file that covers part of the drive is noted with what it leaves out
+    half = t <= t[0] + 0.5 * (t[-1] - t[0])
+    write_tum(tmp_path / "half.tum", t[half], pos[half], R[half])
+    res = dr_fg("evaluate", str(drive), str(tmp_path / "half.tum"), tmp_path=tmp_path)
+    assert res.returncode == 0 and "note: half is scored on" in res.stdout, res.stdout
     # an output file that cannot be written is one line naming it (it was a FileNotFoundError traceback)
     nowhere = tmp_path / "no-such-folder" / "e.json"
     res = dr_fg("evaluate", str(drive), str(run_dir), "--json", str(nowhere), tmp_path=tmp_path)

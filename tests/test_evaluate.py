@@ -13,12 +13,16 @@ from scipy.spatial.transform import Rotation
 from dr_fg.errors import DataError
 from dr_fg.evaluate import (
     accumulated_error,
+    align_at_reference_start,
     availability,
     evaluate_trajectory,
     heading_error,
+    overlap_problem,
     piece_errors,
     reference_trajectory,
+    shift_time,
 )
+from dr_fg.frames import rot_zyx
 from dr_fg.io.containers import Reference
 from dr_fg.io.results import read_tum, write_tum
 from dr_fg.trajectory import Trajectory
@@ -137,6 +141,9 @@ def test_short_drive_has_no_piece_and_reference_outside_the_estimate_is_counted(
     figures = evaluate_trajectory(est, ref)
     assert figures["n_pieces"] == 0 and figures["error_per_100m_m"] is None
     assert figures["n_ref_outside"] == 40
+    # compared 1.0-4.9 s of a 0-7.9 s reference at 10 m/s: 39 m scored, 40 m outside
+    assert figures["path_length_m"] == pytest.approx(39.0)
+    assert figures["ref_outside_path_m"] == pytest.approx(40.0)
     with pytest.raises(DataError, match="fewer than two"):
         evaluate_trajectory(straight(t[:1] + 100.0), ref)
 
@@ -214,3 +221,38 @@ def test_reference_container_becomes_a_trajectory():
     assert np.allclose(traj.yaw_rad, 1.0)
     # REP-103: a negative pitch raises the nose (the body x axis points up)
     assert traj.R_enu_body[0, 2, 0] == pytest.approx(np.sin(0.02))
+
+
+def test_align_at_reference_start_undoes_a_rigid_move_in_the_plane():
+    ref = random_drive(3)
+    truth = Trajectory(ref.t_s[::2], ref.p_enu_m[::2], ref.R_enu_body[::2])
+    # the same poses in another level frame, with one pose 1 s before the reference begins
+    Rz = rot_zyx(1.1, 0.0, 0.0)
+    t = np.concatenate([[truth.t_s[0] - 1.0], truth.t_s])
+    p = np.vstack([truth.p_enu_m[:1] - [8.0, 0.0, 0.0], truth.p_enu_m]) @ Rz.T + [250.0, -40.0, 3.0]
+    moved = Trajectory(t, p, Rz @ np.concatenate([truth.R_enu_body[:1], truth.R_enu_body]))
+    assert evaluate_trajectory(moved, ref)["error_per_100m_m"] > 1.0
+    aligned = align_at_reference_start(moved, ref)
+    # the estimate from the reference's first time on, on the reference
+    np.testing.assert_allclose(aligned.t_s, truth.t_s)
+    np.testing.assert_allclose(aligned.p_enu_m, truth.p_enu_m, atol=1e-9)
+    np.testing.assert_allclose(aligned.R_enu_body, truth.R_enu_body, atol=1e-12)
+    figures, direct = evaluate_trajectory(aligned, ref), evaluate_trajectory(truth, ref)
+    assert 0.0 < direct["error_per_100m_m"] < 0.05  # every other sample of a curved drive
+    for key in ("error_per_100m_m", "final_error_m", "heading_rms_deg", "path_length_m"):
+        assert figures[key] == pytest.approx(direct[key], abs=1e-9)
+
+
+def test_times_from_the_drive_start_are_named_with_the_offset_that_mends_them():
+    ref = random_drive(4)  # 1000.0-1059.9 s
+    from_start = shift_time(ref, -1000.0)
+    problem = overlap_problem(from_start, ref)
+    assert "0.000-59.900 s" in problem and "1000.000-1059.900 s" in problem
+    assert "--time-offset 1000.000" in problem
+    assert overlap_problem(shift_time(from_start, 1000.0), ref) is None
+    far = overlap_problem(shift_time(ref, 5000.0), ref)
+    assert "fewer than two samples" in far and "--time-offset" not in far
+    with pytest.raises(DataError, match="fewer than two samples"):
+        evaluate_trajectory(from_start, ref)
+    with pytest.raises(DataError, match="time offset must be finite"):
+        shift_time(ref, float("nan"))

@@ -4,7 +4,7 @@ All times share one base (GPS seconds for a drive). Every method starts from an 
 the caller: a position and a yaw at the start of its trajectory. :func:`initial_yaw_rad` derives that yaw
 from the accepted absolute headings of the first seconds, each carried back to the start by the relative
 trajectory's own yaw change; the VO is moved onto the initial pose by a rotation about up and a translation
-(:func:`align_start`), so its own pitch and roll are kept.
+(:func:`dr_fg.trajectory.align_start`), so its own pitch and roll are kept.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dr_fg.errors import DataError, EstimationError
-from dr_fg.frames import rot_zyx, wrap_angle
+from dr_fg.errors import EstimationError
+from dr_fg.frames import wrap_angle
 from dr_fg.staged.conventional import (  # re-exported: the conventional baseline's fixes
     ConventionalHeadingConfig,
     FixQuality,
@@ -26,7 +26,7 @@ from dr_fg.staged.conventional import (  # re-exported: the conventional baselin
 from dr_fg.staged.correction import CorrectionConfig, CorrectionResult, HeadingFixes, correct_heading
 from dr_fg.staged.dead_reckoning import dead_reckon
 from dr_fg.staged.tc_heading import TcHeadingResult
-from dr_fg.trajectory import Trajectory
+from dr_fg.trajectory import Trajectory, align_start  # align_start re-exported
 
 __all__ = [
     "METHOD_NAMES",
@@ -102,18 +102,6 @@ def initial_yaw_rad(
     member = agree & (t <= t[agree][0] + window_s)
     implied = implied[member]
     return float(wrap_angle(implied[0] + np.median(wrap_angle(implied - implied[0]))))
-
-
-def align_start(traj: Trajectory, *, p0_enu_m, yaw0_rad: float) -> Trajectory:
-    """Move ``traj`` rigidly so its first pose is at ``p0_enu_m`` (3,) with yaw ``yaw0_rad``: rotation
-    about up by ``yaw0 - yaw_0`` about the first position, then translation."""
-    traj.check()
-    p0 = np.asarray(p0_enu_m, dtype=float).ravel()
-    if p0.shape != (3,) or not np.isfinite(p0).all() or not np.isfinite(yaw0_rad):
-        raise DataError(f"initial pose must be a finite 3-D position and a yaw, got {p0}, {yaw0_rad}")
-    Rz = rot_zyx(yaw0_rad - traj.yaw_rad[0], 0.0, 0.0)
-    p = (traj.p_enu_m - traj.p_enu_m[0]) @ Rz.T + p0
-    return Trajectory(traj.t_s.copy(), p, np.einsum("ij,njk->nik", Rz, traj.R_enu_body))
 
 
 def _corrected(
