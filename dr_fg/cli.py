@@ -390,7 +390,20 @@ def _calibration_notes(metrics: dict) -> list[str]:
                 "as off its growing-history fit: what it calibrates has probably drifted since, and the fit "
                 f"reports the old value ({remedy}; README, long drives)"
             )
-    return notes + _refinement_notes(cal)
+    return notes + _refinement_notes(cal) + _tc_cn0_notes(metrics)
+
+
+def _tc_cn0_notes(metrics: dict) -> list[str]:
+    """With ``[tc] nlos_cn0_deficit_db``: how many signals the TC heading left out by their C/N0."""
+    c = metrics.get("tc_cn0")
+    if c is None:
+        return []
+    share = 100.0 * c["n_signals_excluded"] / max(c["n_signals"], 1)
+    return [
+        f"note: the TC heading left out {c['n_signals_excluded']} of {c['n_signals']} signals "
+        f"({share:.0f} %) as likely reflected: more than {c['deficit_db']:g} dB below the C/N0 of a direct "
+        "signal at their elevation ([tc] nlos_cn0_deficit_db; metrics.json tc_cn0)"
+    ]
 
 
 def _refinement_notes(cal: dict) -> list[str]:

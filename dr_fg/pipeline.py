@@ -419,6 +419,20 @@ def run_tc_heading(ctx: RunContext, wheel: np.ndarray, yaw_rate: np.ndarray) -> 
     )
 
 
+def tc_cn0_metrics(tc: TcHeadingResult, deficit_db: float) -> dict:
+    """With ``[tc] nlos_cn0_deficit_db``: the signals the TC heading left out as too weak for their
+    elevation, of those it could use, and the C/N0 template they were judged by."""
+    n_out = int(tc.n_cn0_excluded.sum())
+    n_all = n_out + int(tc.n_sats_epoch.sum())
+    return {
+        "deficit_db": deficit_db,
+        "n_signals_excluded": n_out,
+        "n_signals": n_all,
+        "template_el_deg": tc.cn0_template.el_deg.tolist(),
+        "template_cn0_dbhz": tc.cn0_template.cn0_dbhz.tolist(),
+    }
+
+
 def run_visual_odometry(ctx: RunContext):
     """The monocular VO over the drive's camera, scaled by the calibrated wheel speed."""
     from dr_fg.vo.pipeline import run_vo
@@ -604,6 +618,8 @@ class Pipeline:
         if "tc" in ctx._cache:
             metrics["availability"]["tc"] = availability(ctx.tc().accepted, n_visible)
             metrics["tc_reasons"] = ctx.tc().reason_counts()
+            if ctx.tc().cn0_template is not None:
+                metrics["tc_cn0"] = tc_cn0_metrics(ctx.tc(), self.config.tc.nlos_cn0_deficit_db)
         if drive.reference is None:
             return metrics
         ref = reference_trajectory(drive.reference)

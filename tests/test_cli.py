@@ -300,6 +300,16 @@ def test_the_table_notes_an_estimated_camera_mounting(capsys, estimator, yaw_deg
         assert f"{yaw_deg:+.2f} deg about body z from T_body_camera (1.03 deg in all" in out
 
 
+def test_the_table_counts_the_signals_the_c_n0_template_left_out(capsys):
+    """The demo drive's figures with [tc] nlos_cn0_deficit_db = 6."""
+    tc_cn0 = {"deficit_db": 6.0, "n_signals_excluded": 2440, "n_signals": 6476}
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "tc_cn0": tc_cn0})
+    out = " ".join(capsys.readouterr().out.split())
+    assert "note: the TC heading left out 2440 of 6476 signals (38 %) as likely reflected: more than 6" in out
+    _print_table({"drive": SCORED_DRIVE, "methods": {}})
+    assert "note:" not in capsys.readouterr().out
+
+
 def test_the_table_notes_a_calibration_without_references(capsys):
     """A 1 Hz receiver in the simulated canyon (seed 0) left the wheel-scale fit 6 conventional fixes,
     none of them with two more within the 1 s variation window."""

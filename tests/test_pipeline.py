@@ -285,3 +285,22 @@ def test_a_walking_gyro_bias_reaches_the_calibration(open_sky, open_sky_run, tmp
     assert err["walk"] < 0.01 and err["walk"] <= 1.05 * err["paper"]
     figures = {name: run.metrics["methods"]["imu+gps-tc"]["error_per_100m_m"] for name, run in runs.items()}
     assert figures["walk"] == pytest.approx(figures["paper"], rel=0.1)  # measured 0.0302 and 0.0301
+
+
+def test_the_c_n0_template_leaves_out_the_reflected_signals_and_the_run_counts_them(tmp_path):
+    """[tc] nlos_cn0_deficit_db on a simulated canyon, against the simulator's own path of each signal:
+    it leaves out exactly the reflected ones (the simulator separates them cleanly: README)."""
+    drive = simulate("shinjuku", tmp_path / "canyon", seed=3, length_m=250.0, camera=False)
+    cfg = RunConfig.build(methods=("imu+gps-tc",), tc={"nlos_cn0_deficit_db": 6.0})
+    run = Pipeline(drive, cfg).run(tmp_path / "results")
+    counted = run.metrics["tc_cn0"]
+    loaded = load_drive(drive)
+    g = gnss_products(loaded.gnss, loaded.ephemerides, loaded.origin)
+    truth = np.load(drive / "truth" / "gnss_truth.npz")
+    path = truth["path_class"][:, [list(truth["prn"]).index(p) for p in g.obs.prn]]
+    with np.errstate(invalid="ignore"):
+        usable = np.isfinite(g.prr_mps) & (g.el_rad >= np.radians(10.0)) & (g.obs.cn0_dbhz >= 20.0)
+    assert counted["n_signals"] == usable.sum()
+    assert counted["n_signals_excluded"] == (usable & (path == 2)).sum() > 0.2 * usable.sum()
+    assert np.all(np.diff(counted["template_cn0_dbhz"]) >= 0.0) and counted["deficit_db"] == 6.0
+    assert "tc_cn0" not in Pipeline(drive, RunConfig.build(methods=("imu+gps-tc",))).estimate(loaded)[2]

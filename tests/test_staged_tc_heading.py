@@ -144,6 +144,33 @@ def test_persistent_nlos_satellite_is_excluded_by_the_between_satellite_test():
     assert np.all(kept.reason[inside] == TcReason.RESIDUAL_TEST)
 
 
+def test_a_reflected_signal_weaker_than_its_elevation_allows_is_left_out_before_the_window():
+    """The reflection of the test above, its C/N0 10 dB below that of the direct signals at its
+    elevation (the C/N0 of every signal following one law of elevation, with 1 dB of noise)."""
+    g = simulate_gnss(Truth(), 40.0, seed=7)
+    tau = g.t_gps_s - T0_GPS_S
+    nlos = (tau > 15.0) & (tau < 25.0)
+    rng = np.random.default_rng(11)
+    cn0 = 34.0 + 15.0 * np.sqrt(np.sin(g.el_rad)) + rng.standard_normal(g.el_rad.shape)
+    cn0[nlos, 2] -= 10.0
+    prr = g.prr_mps.copy()
+    prr[nlos, 2] += 1.5
+    bad = replace(g, prr_mps=prr, cn0_dbhz=cn0)
+    res = run(bad, TcHeadingConfig(nlos_cn0_deficit_db=6.0))
+    assert res.n_cn0_excluded.tolist() == nlos.astype(int).tolist()  # that signal, and no other
+    assert res.cn0_template is not None and np.all(np.diff(res.cn0_template.cn0_dbhz) >= 0.0)
+    # left out before the window: the consistency tests see seven satellites and exclude none
+    inside = (tau > 18.0) & (tau < 25.0)
+    assert np.all(res.n_sats_excluded == 0) and not res.used[inside, 2].any()
+    assert np.all(res.n_sats_epoch[nlos] == 7) and np.all(res.n_sats_epoch[~nlos] == 8)
+    assert res.accepted[inside].all()
+    assert np.abs(heading_error_deg(res, bad)[res.accepted]).max() < 0.3
+    # off (the default), nothing is left out by its C/N0 and the consistency tests find the signal
+    off = run(bad)
+    assert np.all(off.n_cn0_excluded == 0) and off.cn0_template is None
+    assert np.all(off.n_sats_excluded[inside] == 1)
+
+
 def test_drifting_nlos_satellite_is_caught_by_the_within_satellite_test():
     """A reflection whose error changes by 1 m/s per second: the tight prior on the clock-drift slope
     keeps the clock from absorbing it, and the within-satellite scatter exposes it."""

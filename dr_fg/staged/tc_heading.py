@@ -34,6 +34,9 @@ reflects the geometry rather than the number of epochs:
 Tests, in order (each epoch gets the first reason that applies, see :class:`TcReason`; a window that
 spans a gap of the CAN log is refused first, as ``CAN_GAP``):
 
+0. With ``nlos_cn0_deficit_db`` set, a signal that far below the line-of-sight C/N0 of its elevation
+   (:mod:`dr_fg.gnss.cn0_template`, learned from all the signals given) is left out as likely
+   reflected, and counted (``n_cn0_excluded``).
 1. Gross Doppler errors (a single epoch off by metres per second) are removed per measurement before
    the windows: ``|y - median(y of the satellite over the trailing outlier_window_s)| >
    outlier_threshold_mps``. They are counted (``n_outliers``).
@@ -81,6 +84,7 @@ from scipy.stats import chi2 as chi2_dist
 from dr_fg.antenna import antenna_motion
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
+from dr_fg.gnss.cn0_template import Cn0Template, learn_los_cn0_template
 from dr_fg.staged.config import StagedConfig
 from dr_fg.staged.correction import HeadingFixes
 from dr_fg.staged.tc_window import WindowSettings, WindowSums, ambiguity_gap, solve_windows
@@ -117,6 +121,12 @@ class TcHeadingConfig(StagedConfig):
     min_satellites: int = Field(2, ge=1)
     elevation_mask_deg: float = Field(10.0, ge=-90.0, le=90.0)
     min_cn0_dbhz: float = 20.0
+    # Beyond the paper, off by default: leave out each signal more than this many dB below the C/N0 a
+    # direct signal has at its elevation (dr_fg.gnss.cn0_template, learned from the drive's signals),
+    # as likely reflected. Simulated seeds 0-49 without camera, 6 dB: imu+gps-tc 0.228 -> 0.189 m per
+    # 100 m (median 0.192 -> 0.133; better on 38, worse on 12), TC availability at 1-3 satellites
+    # 54 % -> 50 % on average (README). The real ESBC00DNK station's weakest direct signal: 5.4 dB.
+    nlos_cn0_deficit_db: float | None = Field(None, gt=0.0)
     sigma_floor_mps: float = Field(0.05, gt=0.0)
     cn0_coeff_m2hz_ps2: float = Field(10.0, ge=0.0)
     sigma_sat_bias_mps: float = Field(0.015, gt=0.0)
@@ -191,8 +201,10 @@ class TcHeadingResult:
     epoch; ``n_sats_window`` / ``n_meas_window``: satellites / measurements usable in the window;
     ``n_used`` measurements in the final solution; ``n_excluded`` measurements (``n_sats_excluded``
     satellites) removed by the consistency tests; ``n_outliers`` measurements of the current epoch
-    removed as gross errors. ``used`` and ``excluded`` (E, S) are the satellites of the window's final
-    solution and those the consistency tests removed.
+    removed as gross errors; ``n_cn0_excluded`` signals of the current epoch left out as too weak for
+    their elevation, with ``cn0_template`` the template they were judged by (0 and None unless
+    ``nlos_cn0_deficit_db`` is set). ``used`` and ``excluded`` (E, S) are the satellites of the
+    window's final solution and those the consistency tests removed.
     """
 
     t_gps_s: np.ndarray
@@ -210,10 +222,12 @@ class TcHeadingResult:
     n_excluded: np.ndarray
     n_sats_excluded: np.ndarray
     n_outliers: np.ndarray
+    n_cn0_excluded: np.ndarray
     used: np.ndarray
     excluded: np.ndarray
     accepted: np.ndarray
     reason: np.ndarray
+    cn0_template: Cn0Template | None = None
 
     def fixes(self) -> HeadingFixes:
         """The accepted headings with their sigmas, for the heading correction."""
@@ -424,6 +438,13 @@ def tc_heading(
             & np.isfinite(Hg)[:, None]
             & np.isfinite(arrays.get("yaw_rate_radps", Hg))[:, None]
         )
+    weak = np.zeros_like(usable_all)
+    template = None
+    if cfg.nlos_cn0_deficit_db is not None:
+        template = learn_los_cn0_template(cn0[usable_all], el[usable_all])
+        with np.errstate(invalid="ignore"):
+            weak = usable_all & (template.deficit_db(cn0, el) > cfg.nlos_cn0_deficit_db)
+        usable_all &= ~weak
     outlier = gross_outliers(t, y_all, usable_all, cfg.outlier_window_s, cfg.outlier_threshold_mps)
     cn0_all = np.nan_to_num(cn0)
     var = cfg.sigma_floor_mps**2 + cfg.cn0_coeff_m2hz_ps2 * 10.0 ** (-cn0_all / 10.0)
@@ -515,8 +536,10 @@ def tc_heading(
         n_excluded=cnt["n_excl"],
         n_sats_excluded=cnt["n_sexcl"],
         n_outliers=outlier.sum(1),
+        n_cn0_excluded=weak.sum(1),
         used=used,
         excluded=excl,
         accepted=reason == TcReason.ACCEPTED,
         reason=reason,
+        cn0_template=template,
     )
