@@ -240,5 +240,5 @@ def test_run_without_tc_arrays_or_truth(tmp_path):
     _, ws = rec.timed("/plots/wheel_scale/calibration", "Scalars:scalars")
     np.testing.assert_array_equal(np.array(ws)[:, 0], 1.01)
     (note,) = rec.static("/notes/vo\\+gps", "TextLog:text")
-    assert note.startswith("vo+gps: no heading error") and "share fewer than two reference times" in note
+    assert note.startswith("vo+gps: no heading error") and "share fewer than two samples" in note
     assert "/plots/heading_error/vo\\+gps" not in rec.chunks and "/plots/heading_error/vo" in rec.chunks
