@@ -10,7 +10,7 @@ from scipy.optimize import least_squares
 from scipy.stats import chi2
 from test_staged_synthetic import T0_GPS_S, Truth, keep_satellites, simulate_gnss
 
-from dr_fg.errors import ConfigError, DataError
+from dr_fg.errors import ConfigError, DataError, EstimationError
 from dr_fg.frames import wrap_angle
 from dr_fg.staged.tc_heading import TcHeadingConfig, TcReason, _reliability, gross_outliers, tc_heading
 
@@ -169,6 +169,10 @@ def test_a_reflected_signal_weaker_than_its_elevation_allows_is_left_out_before_
     off = run(bad)
     assert np.all(off.n_cn0_excluded == 0) and off.cn0_template is None
     assert np.all(off.n_sats_excluded[inside] == 1)
+    # a sky of one elevation cannot show the C/N0's rise: no template, and the error says which setting
+    flat = replace(bad, el_rad=np.full_like(bad.el_rad, np.radians(42.0)))
+    with pytest.raises(EstimationError, match="nlos_cn0_deficit_db is set, but too few signals"):
+        run(flat, TcHeadingConfig(nlos_cn0_deficit_db=6.0))
 
 
 def test_drifting_nlos_satellite_is_caught_by_the_within_satellite_test():

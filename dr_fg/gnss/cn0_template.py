@@ -9,7 +9,8 @@ expected at its own elevation they do not.
 The template is the ``quantile`` (default 90 %) of the C/N0 of the signals in each elevation bin, made
 non-decreasing in elevation and interpolated linearly between the bins' mean elevations (held flat
 beyond the first and last). Even in a canyon where many signals are reflected, the strongest tenth at
-each elevation is direct. A bin with fewer than ``min_samples`` signals is left out.
+each elevation is mostly direct (on the simulated demo drive 38 % of the signals are reflected). A
+bin with fewer than ``min_samples`` signals is left out.
 
 Measured: on the real static ESBC00DNK station (1 h at 30 s, GPS L1, open sky, every signal direct;
 ``tests/test_gnss_cn0_template.py``) 99 % of the 1,047 signals above 10 deg lie within 3.2 dB of

@@ -82,7 +82,7 @@ from pydantic import Field, model_validator
 from scipy.stats import chi2 as chi2_dist
 
 from dr_fg.antenna import antenna_motion
-from dr_fg.errors import DataError
+from dr_fg.errors import DataError, EstimationError
 from dr_fg.frames import wrap_angle
 from dr_fg.gnss.cn0_template import Cn0Template, learn_los_cn0_template
 from dr_fg.staged.config import StagedConfig
@@ -441,7 +441,10 @@ def tc_heading(
     weak = np.zeros_like(usable_all)
     template = None
     if cfg.nlos_cn0_deficit_db is not None:
-        template = learn_los_cn0_template(cn0[usable_all], el[usable_all])
+        try:
+            template = learn_los_cn0_template(cn0[usable_all], el[usable_all])
+        except EstimationError as err:
+            raise EstimationError(f"nlos_cn0_deficit_db is set, but {err}: leave it unset") from err
         with np.errstate(invalid="ignore"):
             weak = usable_all & (template.deficit_db(cn0, el) > cfg.nlos_cn0_deficit_db)
         usable_all &= ~weak
