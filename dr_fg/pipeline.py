@@ -681,6 +681,8 @@ def run_arrays(ctx: RunContext) -> dict[str, dict[str, np.ndarray]]:
             tc_used=tc.used,
             tc_excluded=tc.excluded,
         )
+        if tc.cn0_template is not None:
+            gnss["tc_cn0_excluded"] = tc.cn0_excluded
     if "calibration" in ctx._cache:
         cal = ctx.calibration()
         out["states_calibration"] = {

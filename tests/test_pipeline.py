@@ -303,4 +303,7 @@ def test_the_c_n0_template_leaves_out_the_reflected_signals_and_the_run_counts_t
     assert counted["n_signals"] == usable.sum()
     assert counted["n_signals_excluded"] == (usable & (path == 2)).sum() > 0.2 * usable.sum()
     assert np.all(np.diff(counted["template_cn0_dbhz"]) >= 0.0) and counted["deficit_db"] == 6.0
+    # the results folder keeps which signals they were, for the viewer
+    kept = read_results(run.out_dir).gnss.tc_cn0_excluded
+    np.testing.assert_array_equal(kept, usable & (path == 2))
     assert "tc_cn0" not in Pipeline(drive, RunConfig.build(methods=("imu+gps-tc",))).estimate(loaded)[2]

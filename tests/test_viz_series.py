@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from results_factory import curved_reference
 
 from dr_fg.io.results_reader import BuildingFootprints, GnssSeries, GnssTruth
 from dr_fg.sim.raytrace import PATH_BLOCKED, PATH_LOS, PATH_NLOS
 from dr_fg.viz.series import building_wireframes, distance_along, satellite_classes, sky_xy, truth_path_class
-from dr_fg.viz.style import SAT_LOS, SAT_NLOS, SAT_UNUSED
+from dr_fg.viz.style import SAT_EXCLUDED, SAT_LOS, SAT_NLOS, SAT_UNUSED, SAT_USED
 
 
 def test_sky_projection_puts_north_up_and_east_right():
@@ -50,6 +52,20 @@ def test_truth_is_matched_by_time_and_prn_and_unmatched_epochs_counted():
     assert n == 1
     np.testing.assert_array_equal(cls[0], [SAT_LOS, SAT_NLOS, SAT_UNUSED])
     np.testing.assert_array_equal(cls[1], [SAT_UNUSED, SAT_LOS, SAT_UNUSED])  # blocked: not a LOS/NLOS path
+
+
+def test_without_truth_the_tc_heading_s_verdict_counts_a_signal_its_c_n0_left_out_as_excluded():
+    base = _gnss(np.array([10.0, 10.2]), np.array([5, 9, 30]), 3)
+    used = np.array([[True, False, False], [True, True, False]])
+    excluded = np.array([[False, True, False], [False, False, False]])
+    weak = np.array([[False, False, True], [False, False, False]])
+    tc = replace(base, tc_used=used, tc_excluded=excluded)
+    cls, n = satellite_classes(tc, None)
+    assert n == 0
+    np.testing.assert_array_equal(cls[0], [SAT_USED, SAT_EXCLUDED, SAT_UNUSED])
+    np.testing.assert_array_equal(cls[1], [SAT_USED, SAT_USED, SAT_UNUSED])
+    cls, _ = satellite_classes(replace(tc, tc_cn0_excluded=weak), None)
+    np.testing.assert_array_equal(cls[0], [SAT_USED, SAT_EXCLUDED, SAT_EXCLUDED])
 
 
 def test_building_wireframe_outlines_each_prism():

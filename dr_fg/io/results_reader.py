@@ -61,6 +61,7 @@ _GNSS_OPTIONAL_KEYS = {
     "tc_speed_scale_error": (("E",), "f"),
     "tc_used": (("E", "S"), "b"),
     "tc_excluded": (("E", "S"), "b"),
+    "tc_cn0_excluded": (("E", "S"), "b"),
     "joint_rejected": (("E", "S"), "b"),
 }
 _VO_KEYS = {
@@ -82,8 +83,9 @@ class GnssSeries:
     was usable), ``tc_*`` the time-series tightly coupled heading (None when no TC method ran or the run
     did not keep that array): ``tc_sigma_rad`` its 1-sigma and ``tc_speed_scale_error`` the window's
     wheel-speed scale error ``eps`` wherever the window was solved (NaN elsewhere), ``tc_reason`` the
-    :class:`dr_fg.staged.tc_heading.TcReason` code of each epoch (0 where accepted); ``joint_rejected``
-    (or None) marks measurements a joint method down-weighted as NLOS.
+    :class:`dr_fg.staged.tc_heading.TcReason` code of each epoch (0 where accepted),
+    ``tc_cn0_excluded`` the signals it left out by their C/N0 (``[tc] nlos_cn0_deficit_db``);
+    ``joint_rejected`` (or None) marks measurements a joint method down-weighted as NLOS.
     """
 
     t_gps_s: np.ndarray
@@ -102,6 +104,7 @@ class GnssSeries:
     tc_speed_scale_error: np.ndarray | None = None
     tc_used: np.ndarray | None = None
     tc_excluded: np.ndarray | None = None
+    tc_cn0_excluded: np.ndarray | None = None
     joint_rejected: np.ndarray | None = None
 
 

@@ -201,10 +201,10 @@ class TcHeadingResult:
     epoch; ``n_sats_window`` / ``n_meas_window``: satellites / measurements usable in the window;
     ``n_used`` measurements in the final solution; ``n_excluded`` measurements (``n_sats_excluded``
     satellites) removed by the consistency tests; ``n_outliers`` measurements of the current epoch
-    removed as gross errors; ``n_cn0_excluded`` signals of the current epoch left out as too weak for
-    their elevation, with ``cn0_template`` the template they were judged by (0 and None unless
-    ``nlos_cn0_deficit_db`` is set). ``used`` and ``excluded`` (E, S) are the satellites of the
-    window's final solution and those the consistency tests removed.
+    removed as gross errors; ``cn0_excluded`` (E, S) the signals left out as too weak for their
+    elevation (``n_cn0_excluded`` per epoch), with ``cn0_template`` the template they were judged by
+    (none and None unless ``nlos_cn0_deficit_db`` is set). ``used`` and ``excluded`` (E, S) are the
+    satellites of the window's final solution and those the consistency tests removed.
     """
 
     t_gps_s: np.ndarray
@@ -222,12 +222,17 @@ class TcHeadingResult:
     n_excluded: np.ndarray
     n_sats_excluded: np.ndarray
     n_outliers: np.ndarray
-    n_cn0_excluded: np.ndarray
+    cn0_excluded: np.ndarray
     used: np.ndarray
     excluded: np.ndarray
     accepted: np.ndarray
     reason: np.ndarray
     cn0_template: Cn0Template | None = None
+
+    @property
+    def n_cn0_excluded(self) -> np.ndarray:
+        """(E,) signals of each epoch left out as too weak for their elevation."""
+        return self.cn0_excluded.sum(1)
 
     def fixes(self) -> HeadingFixes:
         """The accepted headings with their sigmas, for the heading correction."""
@@ -539,7 +544,7 @@ def tc_heading(
         n_excluded=cnt["n_excl"],
         n_sats_excluded=cnt["n_sexcl"],
         n_outliers=outlier.sum(1),
-        n_cn0_excluded=weak.sum(1),
+        cn0_excluded=weak,
         used=used,
         excluded=excl,
         accepted=reason == TcReason.ACCEPTED,

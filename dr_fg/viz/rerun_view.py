@@ -52,6 +52,7 @@ from dr_fg.viz.style import (
     OUTLIER_RGB,
     REFERENCE_VIEWER_RGB,
     SAT_CLASS_RGB,
+    SAT_EXCLUDED,
     TC_RGB,
     VISIBLE_RGB,
     method_colors,
@@ -223,6 +224,8 @@ def _log_plots(rec, results: RunResults, ref: Reference | None, colors: dict) ->
         counts = [("visible", g.n_visible, VISIBLE_RGB), ("used", g.conv_used.sum(axis=1), CONVENTIONAL_RGB)]
         if g.tc_used is not None:
             counts.append(("used_tc", g.tc_used.sum(axis=1), TC_RGB))
+        if g.tc_cn0_excluded is not None:
+            counts.append(("cn0_excluded_tc", g.tc_cn0_excluded.sum(axis=1), SAT_CLASS_RGB[SAT_EXCLUDED]))
         for name, count, rgb in counts:
             _log_scalars(rec, f"/plots/satellites/{name}", g.t_gps_s, count, name, rgb, ref)
         groups.append("satellites")

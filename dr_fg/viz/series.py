@@ -65,7 +65,8 @@ def satellite_classes(gnss: GnssSeries, truth: GnssTruth | None) -> tuple[np.nda
 
     With the simulator's truth: LOS or NLOS (an observed satellite of another or unknown truth class is
     "not used"). Without it, the estimator's verdict: used, excluded by its residual test, or not used,
-    from the TC heading when the run kept its choices, else from the conventional velocity.
+    from the TC heading when the run kept its choices (a signal its C/N0 left out counts as excluded),
+    else from the conventional velocity.
 
     Returns the classes and the number of epochs the truth does not cover (0 without truth).
     """
@@ -74,6 +75,8 @@ def satellite_classes(gnss: GnssSeries, truth: GnssTruth | None) -> tuple[np.nda
         return np.select([pc == PATH_LOS, pc == PATH_NLOS], [SAT_LOS, SAT_NLOS], SAT_UNUSED), n_unmatched
     if gnss.tc_used is not None and gnss.tc_excluded is not None:
         used, excluded = gnss.tc_used, gnss.tc_excluded
+        if gnss.tc_cn0_excluded is not None:  # left out by their C/N0 before the window
+            excluded = excluded | gnss.tc_cn0_excluded
     else:
         used, excluded = gnss.conv_used, gnss.conv_excluded
     return np.select([excluded, used], [SAT_EXCLUDED, SAT_USED], SAT_UNUSED), 0
