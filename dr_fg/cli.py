@@ -85,8 +85,38 @@ def info(
     for key, value in (
         ("can vs doppler", _units_text(units)),
         ("can time offset", _timing_text(timing, loaded.can)),
+        ("c/n0 vs elevation", _cn0_text(gnss)),
     ):
         typer.echo(f"{key:<{width}}  {value}")
+
+
+def _cn0_text(gnss) -> str:
+    """The direct-signal C/N0 template of the drive's signals above the TC heading's elevation mask, and
+    how many lie further below it than the TC heading's suggested ``nlos_cn0_deficit_db``."""
+    import numpy as np
+
+    from dr_fg.errors import EstimationError
+    from dr_fg.gnss.cn0_template import learn_los_cn0_template
+    from dr_fg.staged.tc_heading import TcHeadingConfig
+
+    cfg, cn0, el = TcHeadingConfig(), gnss.obs.cn0_dbhz, gnss.el_rad
+    with np.errstate(invalid="ignore"):
+        use = np.isfinite(cn0) & (el >= np.radians(cfg.elevation_mask_deg)) & (cn0 >= cfg.min_cn0_dbhz)
+    try:
+        tpl = learn_los_cn0_template(cn0[use], el[use])
+    except EstimationError as err:
+        return f"no template: {err}"
+    weak = int((tpl.deficit_db(cn0[use], el[use]) > SUGGESTED_CN0_DEFICIT_DB).sum())
+    return (
+        f"direct signals {tpl.cn0_dbhz[0]:.1f} dB-Hz at {tpl.el_deg[0]:.0f} deg to {tpl.cn0_dbhz[-1]:.1f} at "
+        f"{tpl.el_deg[-1]:.0f} deg; {weak} of {use.sum()} signals ({100 * weak / use.sum():.0f} %) more than "
+        f"{SUGGESTED_CN0_DEFICIT_DB:g} dB below, likely reflected ([tc] nlos_cn0_deficit_db leaves them out)"
+    )
+
+
+SUGGESTED_CN0_DEFICIT_DB = 6.0
+"""``dr-fg info`` counts the signals this far below the direct-signal C/N0 template (README: the real
+ESBC00DNK station's weakest direct signal lies 5.4 dB below)."""
 
 
 def _units_text(units) -> str:

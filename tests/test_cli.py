@@ -71,6 +71,9 @@ def test_info_stops_on_a_negated_yaw_rate(tmp_path):
     res = dr_fg("info", str(path), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr
     assert "Doppler heading turns 1.0" in res.stdout and "ms late (3 turns, not significant)" in res.stdout
+    # in open sky every simulated signal is direct: none lies 6 dB below the direct signals' C/N0
+    cn0_line = next(line for line in res.stdout.splitlines() if line.startswith("c/n0 vs elevation"))
+    assert " 0 of " in cn0_line and "signals (0 %) more than 6 dB below" in cn0_line, cn0_line
     lines = (path / "can.csv").read_text().splitlines()
     flipped = [lines[0]] + [",".join([*r.split(",")[:2], repr(-float(r.split(",")[2]))]) for r in lines[1:]]
     (path / "can.csv").write_text("\n".join(flipped) + "\n")
