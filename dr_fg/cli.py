@@ -65,7 +65,8 @@ def info(
     verify_images: Annotated[bool, typer.Option(help="Decode every camera image to check it.")] = True,
 ) -> None:
     """Summarise a drive: duration, stream rates, satellites per epoch, CAN gaps, camera frames, path
-    length; then the CAN log against the Doppler fixes (units, signs, time offset)."""
+    length; then the CAN log against the Doppler fixes (units, signs, time offset) and the C/N0 against
+    elevation (signals likely reflected)."""
     from dr_fg.io import load_drive
     from dr_fg.pipeline import RunConfig, can_checks
     from dr_fg.products import gnss_products
