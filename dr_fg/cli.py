@@ -432,8 +432,9 @@ def _tc_cn0_notes(metrics: dict) -> list[str]:
     share = 100.0 * c["n_signals_excluded"] / max(c["n_signals"], 1)
     return [
         f"note: the TC heading left out {c['n_signals_excluded']} of {c['n_signals']} signals "
-        f"({share:.0f} %) as likely reflected: more than {c['deficit_db']:g} dB below the C/N0 of a direct "
-        "signal at their elevation ([tc] nlos_cn0_deficit_db; metrics.json tc_cn0)"
+        f"({share:.0f} %) as likely reflected, from {c['in_force_s']:.0f} s on: more than "
+        f"{c['deficit_db']:g} dB below the C/N0 of a direct signal at their elevation "
+        "([tc] nlos_cn0_deficit_db; metrics.json tc_cn0)"
     ]
 
 

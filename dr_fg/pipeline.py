@@ -421,11 +421,13 @@ def run_tc_heading(ctx: RunContext, wheel: np.ndarray, yaw_rate: np.ndarray) -> 
 
 def tc_cn0_metrics(tc: TcHeadingResult, deficit_db: float) -> dict:
     """With ``[tc] nlos_cn0_deficit_db``: the signals the TC heading left out as too weak for their
-    elevation, of those it could use, and the C/N0 template they were judged by."""
+    elevation, of those it could use, the last C/N0 template they were judged by and when the first came
+    into force (s from the first GNSS epoch)."""
     n_out = int(tc.n_cn0_excluded.sum())
     n_all = n_out + int(tc.n_sats_epoch.sum())
     return {
         "deficit_db": deficit_db,
+        "in_force_s": tc.cn0_in_force_s - float(tc.t_gps_s[0]),
         "n_signals_excluded": n_out,
         "n_signals": n_all,
         "template_el_deg": tc.cn0_template.el_deg.tolist(),

@@ -305,10 +305,10 @@ def test_the_table_notes_an_estimated_camera_mounting(capsys, estimator, yaw_deg
 
 def test_the_table_counts_the_signals_the_c_n0_template_left_out(capsys):
     """The demo drive's figures with [tc] nlos_cn0_deficit_db = 6."""
-    tc_cn0 = {"deficit_db": 6.0, "n_signals_excluded": 2440, "n_signals": 6476}
+    tc_cn0 = {"deficit_db": 6.0, "in_force_s": 30.0, "n_signals_excluded": 1042, "n_signals": 6476}
     _print_table({"drive": SCORED_DRIVE, "methods": {}, "tc_cn0": tc_cn0})
     out = " ".join(capsys.readouterr().out.split())
-    assert "note: the TC heading left out 2440 of 6476 signals (38 %) as likely reflected: more than 6" in out
+    assert "note: the TC heading left out 1042 of 6476 signals (16 %) as likely reflected, from 30 s" in out
     _print_table({"drive": SCORED_DRIVE, "methods": {}})
     assert "note:" not in capsys.readouterr().out
 

@@ -289,7 +289,7 @@ def test_a_walking_gyro_bias_reaches_the_calibration(open_sky, open_sky_run, tmp
 
 def test_the_c_n0_template_leaves_out_the_reflected_signals_and_the_run_counts_them(tmp_path):
     """[tc] nlos_cn0_deficit_db on a simulated canyon, against the simulator's own path of each signal:
-    it leaves out exactly the reflected ones (the simulator separates them cleanly: README)."""
+    it leaves out reflected ones only, nearly all of them (the simulator separates them cleanly: README)."""
     drive = simulate("shinjuku", tmp_path / "canyon", seed=3, length_m=250.0, camera=False)
     cfg = RunConfig.build(methods=("imu+gps-tc",), tc={"nlos_cn0_deficit_db": 6.0})
     run = Pipeline(drive, cfg).run(tmp_path / "results")
@@ -301,9 +301,14 @@ def test_the_c_n0_template_leaves_out_the_reflected_signals_and_the_run_counts_t
     with np.errstate(invalid="ignore"):
         usable = np.isfinite(g.prr_mps) & (g.el_rad >= np.radians(10.0)) & (g.obs.cn0_dbhz >= 20.0)
     assert counted["n_signals"] == usable.sum()
-    assert counted["n_signals_excluded"] == (usable & (path == 2)).sum() > 0.2 * usable.sum()
+    # from 30 s on (the template learned from the signals before), reflected signals and no other
+    assert counted["in_force_s"] == pytest.approx(30.0)
+    late = (g.t_gps_s >= g.t_gps_s[0] + 30.0)[:, None]
+    reflected = usable & late & (path == 2)
+    assert 0.99 * reflected.sum() <= counted["n_signals_excluded"] <= reflected.sum()
+    assert reflected.sum() > 0.2 * (usable & late).sum()
     assert np.all(np.diff(counted["template_cn0_dbhz"]) >= 0.0) and counted["deficit_db"] == 6.0
     # the results folder keeps which signals they were, for the viewer
     kept = read_results(run.out_dir).gnss.tc_cn0_excluded
-    np.testing.assert_array_equal(kept, usable & (path == 2))
+    assert kept.sum() == counted["n_signals_excluded"] and not (kept & ~reflected).any()
     assert "tc_cn0" not in Pipeline(drive, RunConfig.build(methods=("imu+gps-tc",))).estimate(loaded)[2]

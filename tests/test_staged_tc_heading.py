@@ -156,9 +156,14 @@ def test_a_reflected_signal_weaker_than_its_elevation_allows_is_left_out_before_
     prr = g.prr_mps.copy()
     prr[nlos, 2] += 1.5
     bad = replace(g, prr_mps=prr, cn0_dbhz=cn0)
-    res = run(bad, TcHeadingConfig(nlos_cn0_deficit_db=6.0))
+    res = run(bad, TcHeadingConfig(nlos_cn0_deficit_db=6.0, nlos_cn0_learning_s=10.0))
     assert res.n_cn0_excluded.tolist() == nlos.astype(int).tolist()  # that signal, and no other
     assert res.cn0_template is not None and np.all(np.diff(res.cn0_template.cn0_dbhz) >= 0.0)
+    assert res.cn0_in_force_s == pytest.approx(T0_GPS_S + 10.0)
+    # learned from the signals before it only: with the first update after the reflection, none is
+    # left out before then, the reflection included
+    late = run(bad, TcHeadingConfig(nlos_cn0_deficit_db=6.0, nlos_cn0_learning_s=30.0))
+    assert late.n_cn0_excluded.sum() == 0 and late.cn0_in_force_s == pytest.approx(T0_GPS_S + 30.0)
     # left out before the window: the consistency tests see seven satellites and exclude none
     inside = (tau > 18.0) & (tau < 25.0)
     assert np.all(res.n_sats_excluded == 0) and not res.used[inside, 2].any()
@@ -171,8 +176,10 @@ def test_a_reflected_signal_weaker_than_its_elevation_allows_is_left_out_before_
     assert np.all(off.n_sats_excluded[inside] == 1)
     # a sky of one elevation cannot show the C/N0's rise: no template, and the error says which setting
     flat = replace(bad, el_rad=np.full_like(bad.el_rad, np.radians(42.0)))
-    with pytest.raises(EstimationError, match="nlos_cn0_deficit_db is set, but too few signals"):
+    with pytest.raises(EstimationError, match="no C/N0 template could be learned: too few signals"):
         run(flat, TcHeadingConfig(nlos_cn0_deficit_db=6.0))
+    with pytest.raises(EstimationError, match="shorter than nlos_cn0_learning_s"):
+        run(bad, TcHeadingConfig(nlos_cn0_deficit_db=6.0, nlos_cn0_learning_s=60.0))
 
 
 def test_drifting_nlos_satellite_is_caught_by_the_within_satellite_test():

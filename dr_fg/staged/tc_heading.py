@@ -35,8 +35,10 @@ Tests, in order (each epoch gets the first reason that applies, see :class:`TcRe
 spans a gap of the CAN log is refused first, as ``CAN_GAP``):
 
 0. With ``nlos_cn0_deficit_db`` set, a signal that far below the line-of-sight C/N0 of its elevation
-   (:mod:`dr_fg.gnss.cn0_template`, learned from all the signals given) is left out as likely
-   reflected, and counted (``n_cn0_excluded``).
+   (:mod:`dr_fg.gnss.cn0_template`) is left out as likely reflected, and counted (``n_cn0_excluded``).
+   The template is learned from the usable signals before each update, every
+   ``nlos_cn0_learning_s`` from that long after the first epoch on; before the first, nothing is left
+   out.
 1. Gross Doppler errors (a single epoch off by metres per second) are removed per measurement before
    the windows: ``|y - median(y of the satellite over the trailing outlier_window_s)| >
    outlier_threshold_mps``. They are counted (``n_outliers``).
@@ -123,10 +125,15 @@ class TcHeadingConfig(StagedConfig):
     min_cn0_dbhz: float = 20.0
     # Beyond the paper, off by default: leave out each signal more than this many dB below the C/N0 a
     # direct signal has at its elevation (dr_fg.gnss.cn0_template, learned from the drive's signals),
-    # as likely reflected. Simulated seeds 0-49 without camera, 6 dB: imu+gps-tc 0.228 -> 0.189 m per
-    # 100 m (median 0.192 -> 0.133; better on 38, worse on 12), TC availability at 1-3 satellites
-    # 54 % -> 50 % on average (README). The real ESBC00DNK station's weakest direct signal: 5.4 dB.
+    # as likely reflected. Simulated seeds 0-49 without camera, 6 dB: imu+gps-tc 0.228 -> 0.197 m per
+    # 100 m (median 0.192 -> 0.136; better on 35, worse on 15), TC availability at 1-3 satellites 54 %
+    # either way (README). The real ESBC00DNK station's weakest direct signal lies 5.4 dB below.
     nlos_cn0_deficit_db: float | None = Field(None, gt=0.0)
+    # The template is learned causally, from the signals before: in force from this long after the first
+    # epoch and learned again as often. The 30 s wait keeps the first headings (and so the start yaw) the
+    # default's: learned from the whole drive and in force from the start, vo went 0.170 -> 0.235 on
+    # camera seeds 0-19 (README).
+    nlos_cn0_learning_s: float = Field(30.0, gt=0.0)
     sigma_floor_mps: float = Field(0.05, gt=0.0)
     cn0_coeff_m2hz_ps2: float = Field(10.0, ge=0.0)
     sigma_sat_bias_mps: float = Field(0.015, gt=0.0)
@@ -202,8 +209,9 @@ class TcHeadingResult:
     ``n_used`` measurements in the final solution; ``n_excluded`` measurements (``n_sats_excluded``
     satellites) removed by the consistency tests; ``n_outliers`` measurements of the current epoch
     removed as gross errors; ``cn0_excluded`` (E, S) the signals left out as too weak for their
-    elevation (``n_cn0_excluded`` per epoch), with ``cn0_template`` the template they were judged by
-    (none and None unless ``nlos_cn0_deficit_db`` is set). ``used`` and ``excluded`` (E, S) are the
+    elevation (``n_cn0_excluded`` per epoch), with ``cn0_template`` the last template they were judged
+    by and ``cn0_in_force_s`` the GPS time the first came into force (none and None unless
+    ``nlos_cn0_deficit_db`` is set). ``used`` and ``excluded`` (E, S) are the
     satellites of the window's final solution and those the consistency tests removed.
     """
 
@@ -228,6 +236,7 @@ class TcHeadingResult:
     accepted: np.ndarray
     reason: np.ndarray
     cn0_template: Cn0Template | None = None
+    cn0_in_force_s: float | None = None
 
     @property
     def n_cn0_excluded(self) -> np.ndarray:
@@ -443,15 +452,9 @@ def tc_heading(
             & np.isfinite(Hg)[:, None]
             & np.isfinite(arrays.get("yaw_rate_radps", Hg))[:, None]
         )
-    weak = np.zeros_like(usable_all)
-    template = None
+    weak, template, in_force = np.zeros_like(usable_all), None, None
     if cfg.nlos_cn0_deficit_db is not None:
-        try:
-            template = learn_los_cn0_template(cn0[usable_all], el[usable_all])
-        except EstimationError as err:
-            raise EstimationError(f"nlos_cn0_deficit_db is set, but {err}: leave it unset") from err
-        with np.errstate(invalid="ignore"):
-            weak = usable_all & (template.deficit_db(cn0, el) > cfg.nlos_cn0_deficit_db)
+        weak, template, in_force = _weak_signals(t, cn0, el, usable_all, cfg)
         usable_all &= ~weak
     outlier = gross_outliers(t, y_all, usable_all, cfg.outlier_window_s, cfg.outlier_threshold_mps)
     cn0_all = np.nan_to_num(cn0)
@@ -550,4 +553,29 @@ def tc_heading(
         accepted=reason == TcReason.ACCEPTED,
         reason=reason,
         cn0_template=template,
+        cn0_in_force_s=in_force,
     )
+
+
+def _weak_signals(t, cn0, el, usable, cfg: TcHeadingConfig):
+    """The usable signals (E, S) more than ``nlos_cn0_deficit_db`` below the C/N0 template learned
+    from the usable signals before (module text, test 0); the last template; the GPS time the first
+    came into force. Raises EstimationError when none can be learned."""
+    step = cfg.nlos_cn0_learning_s
+    updates = t[0] + step * np.arange(1, int((t[-1] - t[0]) // step) + 1)
+    weak, template, in_force, reason = np.zeros_like(usable), None, None, None
+    for t_from in updates:
+        seen = usable & (t < t_from)[:, None]  # grows: once learned, a template can always be learned
+        try:
+            template = learn_los_cn0_template(cn0[seen], el[seen])
+        except EstimationError as err:  # too little seen yet: try again at the next update
+            reason = err
+            continue
+        in_force = float(t_from) if in_force is None else in_force
+        rows = (t >= t_from) & (t < t_from + step)
+        with np.errstate(invalid="ignore"):
+            weak[rows] = usable[rows] & (template.deficit_db(cn0[rows], el[rows]) > cfg.nlos_cn0_deficit_db)
+    if in_force is None:
+        why = f"the drive is shorter than nlos_cn0_learning_s ({step:g} s)" if reason is None else str(reason)
+        raise EstimationError(f"nlos_cn0_deficit_db is set, but no C/N0 template could be learned: {why}")
+    return weak, template, in_force
