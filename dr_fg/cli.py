@@ -107,7 +107,7 @@ def _cn0_text(gnss) -> str:
         tpl = learn_los_cn0_template(cn0[use], el[use])
     except EstimationError as err:
         return f"no template: {err}"
-    weak = int((tpl.deficit_db(cn0[use], el[use]) > SUGGESTED_CN0_DEFICIT_DB).sum())
+    weak = int(tpl.weaker_than(cn0[use], el[use], SUGGESTED_CN0_DEFICIT_DB).sum())
     return (
         f"direct signals {tpl.cn0_dbhz[0]:.1f} dB-Hz at {tpl.el_deg[0]:.0f} deg to {tpl.cn0_dbhz[-1]:.1f} at "
         f"{tpl.el_deg[-1]:.0f} deg; {weak} of {use.sum()} signals ({100 * weak / use.sum():.0f} %) more than "

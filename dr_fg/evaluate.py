@@ -118,10 +118,12 @@ def align_at_reference_start(est: Trajectory, ref: Trajectory) -> Trajectory:
     it; the comparison then starts from the true pose, as the paper's error per 100 m does at every
     piece (where it resets the position but not the heading).
     """
-    c = compare(est, ref)
-    t0 = c.t_s[0]
+    problem = overlap_problem(est, ref)
+    if problem is not None:
+        raise DataError(f"estimate: {problem}")
+    i0 = int(np.searchsorted(ref.t_s, est.t_s[0]))  # the first reference time inside the estimate's span
+    t0 = ref.t_s[i0]
     start = est.interpolate(np.concatenate([[t0], est.t_s[est.t_s > t0]]))
-    i0 = int(np.searchsorted(ref.t_s, t0))
     return align_start(start, p0_enu_m=ref.p_enu_m[i0], yaw0_rad=float(ref.yaw_rad[i0]))
 
 
@@ -236,9 +238,5 @@ def evaluate_trajectory(est: Trajectory, ref: Trajectory, *, piece_length_m: flo
         "heading_max_deg": float(dh_deg.max()),
         "path_length_m": float(c.distance_m[-1]),
         "n_ref_outside": c.n_ref_outside,
-        "ref_outside_path_m": max(_path_length_m(ref.p_enu_m[:, :2]) - float(c.distance_m[-1]), 0.0),
+        "ref_outside_path_m": max(ref.path_length_m - float(c.distance_m[-1]), 0.0),
     }
-
-
-def _path_length_m(en_m: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(en_m, axis=0), axis=1).sum())

@@ -42,6 +42,9 @@ def test_template_follows_the_direct_signals_and_separates_the_reflected_ones():
     # a fixed C/N0 threshold cannot: the best single cut misclassifies far more
     best_fixed = min(np.mean((cn0 < c) != nlos) for c in np.arange(30.0, 50.0, 0.25))
     assert np.mean((deficit > 6.0) != nlos) < best_fixed / 10
+    # the flag the TC heading leaves signals out by; a signal without C/N0 or elevation is not flagged
+    np.testing.assert_array_equal(tpl.weaker_than(cn0, el, 6.0), deficit > 6.0)
+    assert not tpl.weaker_than(np.array([np.nan, 20.0]), np.array([0.5, np.nan]), 6.0).any()
 
 
 def test_template_is_invariant_to_the_order_and_flat_beyond_its_bins():

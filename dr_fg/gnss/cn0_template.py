@@ -53,6 +53,12 @@ class Cn0Template:
         """How far each signal lies below the template at its elevation, dB (positive: weaker)."""
         return self.expected_dbhz(el_rad) - np.asarray(cn0_dbhz, dtype=float)
 
+    def weaker_than(self, cn0_dbhz, el_rad, deficit_db: float) -> np.ndarray:
+        """(bool, same shape) the signals more than ``deficit_db`` below the template (False where the
+        C/N0 or the elevation is NaN): likely reflected."""
+        with np.errstate(invalid="ignore"):
+            return self.deficit_db(cn0_dbhz, el_rad) > deficit_db
+
 
 def learn_los_cn0_template(
     cn0_dbhz, el_rad, *, bin_deg: float = 5.0, quantile: float = 0.9, min_samples: int = 30

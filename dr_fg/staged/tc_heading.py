@@ -573,8 +573,7 @@ def _weak_signals(t, cn0, el, usable, cfg: TcHeadingConfig):
             continue
         in_force = float(t_from) if in_force is None else in_force
         rows = (t >= t_from) & (t < t_from + step)
-        with np.errstate(invalid="ignore"):
-            weak[rows] = usable[rows] & (template.deficit_db(cn0[rows], el[rows]) > cfg.nlos_cn0_deficit_db)
+        weak[rows] = usable[rows] & template.weaker_than(cn0[rows], el[rows], cfg.nlos_cn0_deficit_db)
     if in_force is None:
         why = f"the drive is shorter than nlos_cn0_learning_s ({step:g} s)" if reason is None else str(reason)
         raise EstimationError(f"nlos_cn0_deficit_db is set, but no C/N0 template could be learned: {why}")
