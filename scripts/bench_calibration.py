@@ -3,7 +3,8 @@
 filter), the wheel-scale fit with its check of its own history, and what ``[wheel_scale]
 refine_with_tc`` adds: a TC heading pass with the paper's calibration and the running median of its
 windows' scales; and the same TC pass with ``[tc] nlos_cn0_deficit_db = 6`` (learning the C/N0
-template and leaving out the weak signals).
+template and leaving out the weak signals) and with ``[tc] reliability_history = "accepted"`` (the
+reliability test in time order).
 
     python scripts/bench_calibration.py [--drive DIR] [--repeat N]
 """
@@ -29,7 +30,11 @@ FITS = {
 }
 
 
-TC_STEPS = ("TC pass (refine_with_tc)", "running median of its windows", "TC pass, nlos_cn0_deficit_db = 6")
+TC_OPTIONS = {
+    "TC pass, nlos_cn0_deficit_db = 6": {"nlos_cn0_deficit_db": 6.0},
+    "TC pass, reliability_history = accepted": {"reliability_history": "accepted"},
+}
+TC_STEPS = ("TC pass (refine_with_tc)", "running median of its windows", *TC_OPTIONS)
 
 
 def _windows(result) -> int:
@@ -77,9 +82,11 @@ def main() -> None:
     fits[TC_STEPS[1]] = lambda: refine_wheel_scale(
         can.t_s, scale, tc.t_gps_s, tc.speed_scale_error, tc.accepted, min_windows=50
     )
-    cn0_config = config.model_copy(update={"tc": config.tc.model_copy(update={"nlos_cn0_deficit_db": 6.0})})
-    cn0_ctx = RunContext(drive, cn0_config, gnss)
-    fits[TC_STEPS[2]] = lambda: run_tc_heading(cn0_ctx, *ctx.calibrated_can())
+    for name, option in TC_OPTIONS.items():
+        option_ctx = RunContext(
+            drive, config.model_copy(update={"tc": config.tc.model_copy(update=option)}), gnss
+        )
+        fits[name] = lambda c=option_ctx: run_tc_heading(c, *ctx.calibrated_can())
     best, results = {}, {}
     for name, fit in fits.items():
         times = []

@@ -12,7 +12,14 @@ from test_staged_synthetic import T0_GPS_S, Truth, keep_satellites, simulate_gns
 
 from dr_fg.errors import ConfigError, DataError, EstimationError
 from dr_fg.frames import wrap_angle
-from dr_fg.staged.tc_heading import TcHeadingConfig, TcReason, _reliability, gross_outliers, tc_heading
+from dr_fg.staged.tc_heading import (
+    TcHeadingConfig,
+    TcReason,
+    _reliability,
+    gross_outliers,
+    reliability_test,
+    tc_heading,
+)
 
 PASSED = [TcReason.ACCEPTED, TcReason.SHORT_HISTORY, TcReason.UNRELIABLE]  # through tests 1-4
 STRAIGHT = Truth(yaw0_rad=np.radians(45.0), yaw_rate_amp_radps=0.0, speed_amp_mps=0.0)
@@ -401,6 +408,110 @@ def test_reliability_statistic_matches_a_direct_loop(settings):
                 np.abs(e) - cfg.reliability_gyro_scale_error * np.abs(gyro[history] - gyro[k])
             )
         np.testing.assert_allclose(deviation[k], expected, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {},
+        {"reliability_s": 3.0, "reliability_min_span_s": 1.0},
+        {**PAPER_RELIABILITY, "reliability_min_epochs": 3},
+    ],
+)
+def test_accepted_history_matches_a_direct_loop(settings):
+    """reliability_history = "accepted" against a plain loop in time order: where an epoch's history
+    holds enough accepted epochs, they and the epoch decide, and an epoch they refuse is left out of
+    every later history; elsewhere every epoch that passed tests 1-4 and was not left out decides."""
+    rng = np.random.default_rng(8)
+    n = 400
+    t = 1000.0 + 0.1 * np.arange(n)
+    gyro = np.cumsum(rng.normal(0.0, 0.05, n))
+    heading = wrap_angle(gyro + 3.1 + rng.normal(0.0, 0.01, n) + np.radians(3.0) * (rng.random(n) < 0.2))
+    ok = rng.random(n) < 0.8
+    before = np.where(ok, TcReason.ACCEPTED, TcReason.LOW_SPEED)
+    cfg = TcHeadingConfig(**settings, reliability_history="accepted")
+    got = reliability_test(t, heading, gyro, before, cfg)
+    assert np.all(got[~ok] == TcReason.LOW_SPEED)
+    d = heading - gyro
+
+    def within(js, k):
+        if cfg.reliability_epochs is None:
+            return [j for j in js if t[j] >= t[k] - cfg.reliability_s - 1e-6] + [k]
+        return [j for j in js if j > k - cfg.reliability_epochs] + [k]
+
+    def enough(history, k):
+        return (
+            len(history) >= cfg.reliability_min_epochs and t[k] - t[history[0]] >= cfg.reliability_min_span_s
+        )
+
+    def passes(history, k):
+        e = np.angle(np.exp(1j * (d[history] - d[k])))  # an independent wrap
+        if cfg.reliability_statistic == "variance":
+            dev = np.std(e, ddof=1)
+        else:
+            dev = np.median(np.abs(e) - cfg.reliability_gyro_scale_error * np.abs(gyro[history] - gyro[k]))
+        return dev <= np.radians(cfg.reliability_max_deviation_deg)
+
+    accepted, passed_kept = [], []
+    for k in np.flatnonzero(ok):
+        by_accepted = within(accepted, k)
+        if enough(by_accepted, k):
+            expected = TcReason.ACCEPTED if passes(by_accepted, k) else TcReason.UNRELIABLE
+            kept = expected == TcReason.ACCEPTED
+        else:
+            by_passed = within(passed_kept, k)
+            if not enough(by_passed, k):
+                expected = TcReason.SHORT_HISTORY
+            else:
+                expected = TcReason.ACCEPTED if passes(by_passed, k) else TcReason.UNRELIABLE
+            kept = True
+        assert got[k] == expected, k
+        accepted += [k] if expected == TcReason.ACCEPTED else []
+        passed_kept += [k] if kept else []
+    # the decisions differ from the default's somewhere
+    assert np.any(got != reliability_test(t, heading, gyro, before, TcHeadingConfig(**settings)))
+
+
+def test_a_refused_stretch_does_not_vouch_for_itself():
+    """The 2 km failure in small: headings accepted for 7 s, an outage of 18.5 s, then 2.5 s of
+    headings 4 deg off the gyro-propagated ones, then right ones again. Over every epoch that passed
+    tests 1-4 the wrong stretch soon outnumbers the 1.5 s of history still within 20 s and is
+    accepted; when the accepted headings vouch it is never accepted, and the right headings after it
+    are, once their history spans reliability_min_span_s again."""
+    t = 0.05 * np.arange(int(45.0 / 0.05))
+    gyro = 0.01 * t  # a slow turn the gyro follows exactly
+    wrong = (t >= 30.5) & (t < 33.0)
+    heading = gyro + 0.7 + np.radians(4.0) * wrong
+    before = np.where((t < 12.0) | (t >= 30.5), TcReason.ACCEPTED, TcReason.TOO_FEW_MEASUREMENTS)
+    default = reliability_test(t, heading, gyro, before, TcHeadingConfig())
+    robust = reliability_test(t, heading, gyro, before, TcHeadingConfig(reliability_history="accepted"))
+    assert np.array_equal(default[t < 12.0], robust[t < 12.0])
+    assert np.all(robust[t < 4.9] == TcReason.SHORT_HISTORY)
+    assert np.all(robust[(t > 5.1) & (t < 12.0)] == TcReason.ACCEPTED)
+    assert np.count_nonzero(default[wrong] == TcReason.ACCEPTED) > 10
+    assert not np.any(robust[wrong] == TcReason.ACCEPTED)
+    assert np.all(robust[t >= 37.0] == TcReason.ACCEPTED)
+
+
+def test_the_accepted_history_holds_out_a_jump_until_it_has_aged_out():
+    """Its price: a gyro heading that jumps by 30 deg at 25 s. Over every epoch that passed 1-4 the
+    right headings after the jump take over once they are most of the 20 s history; when the accepted
+    headings vouch, they are refused until the accepted epochs before the jump have aged out of it,
+    and then wait out reliability_min_span_s as at a start."""
+    g = simulate_gnss(Truth(), 60.0, seed=12)
+    tau = g.t_gps_s - T0_GPS_S
+    gyro = np.unwrap(g.true_yaw_rad) + 0.7 + np.radians(30.0) * (tau >= 25.0)
+    cfg = TcHeadingConfig(reliability_history="accepted")
+    default, robust = run(g, gyro_rad=gyro), run(g, cfg, gyro_rad=gyro)
+    assert np.array_equal(default.reason[tau < 25.0], robust.reason[tau < 25.0])
+    # the history falls short once fewer than reliability_min_epochs accepted epochs are 20 s back
+    freed = tau[robust.accepted & (tau < 25.0)][-cfg.reliability_min_epochs] + cfg.reliability_s
+    assert np.all(robust.reason[(tau > 29.0) & (tau < freed - 0.01)] == TcReason.UNRELIABLE)
+    waiting = (tau > freed + 0.1) & (tau < freed + cfg.reliability_min_span_s - 0.1)
+    assert np.all(robust.reason[waiting] == TcReason.SHORT_HISTORY)
+    assert robust.accepted[tau > freed + cfg.reliability_min_span_s + 0.1].all()
+    assert default.accepted[(tau > 40.0) & (tau < freed - 0.01)].all()
+    assert np.abs(heading_error_deg(robust, g)[robust.accepted]).max() < 0.3
 
 
 def test_the_papers_reliability_test_on_a_clean_drive_and_a_jumping_gyro():

@@ -70,6 +70,14 @@ spans a gap of the CAN log is refused first, as ``CAN_GAP``):
    scale_prior_sigma``), the allowance can be 0. ``reliability_statistic = "variance"`` with
    ``reliability_epochs = 10`` gives the paper's own test instead: the sample standard deviation of
    ``wrap(d_j - d_k)`` over those of the last 10 epochs that passed 1-4 (no allowance).
+   ``reliability_history = "accepted"`` (beyond the paper, off by default) runs the test in time
+   order and lets the accepted headings vouch: where an epoch's history holds enough accepted epochs
+   (``reliability_min_epochs``, the oldest ``reliability_min_span_s`` back), they decide, and an
+   epoch they refuse takes no part in any later test, so a wrong stretch cannot outnumber the accepted
+   history it disagrees with. Where they are too few (at the start, after an outage), the epochs that
+   passed 1-4 decide as by default, less those refused against accepted ones. After a true change of
+   the gyro's offset the right headings are then refused until the accepted epochs before it have
+   aged out of ``reliability_s``.
 """
 
 from __future__ import annotations
@@ -171,6 +179,9 @@ class TcHeadingConfig(StagedConfig):
     # reliability_s seconds (README, Methods: the figures of both).
     reliability_statistic: Literal["median", "variance"] = "median"
     reliability_epochs: int | None = Field(None, ge=2)
+    # "passed": every epoch of the history that passed tests 1-4 vouches; "accepted": the accepted ones
+    # where there are enough (module text). Figures in README (Methods).
+    reliability_history: Literal["passed", "accepted"] = "passed"
 
     @model_validator(mode="after")
     def _allowance_needs_the_median(self):
@@ -340,32 +351,101 @@ def _bias_information(cn0_dbhz: np.ndarray, used: np.ndarray, cfg: TcHeadingConf
     return (cfg.sigma_sat_bias_mps * 10.0 ** (cfg.sat_bias_growth_per_db * deficit)) ** -2
 
 
-def _reliability(t, heading, gyro_heading, ok, cfg: TcHeadingConfig):
-    """Per epoch (E,): how many epochs of the history (the last ``cfg.reliability_s``, or the last
-    ``cfg.reliability_epochs`` epochs, the current one included) passed, how far back the oldest of
-    them lies (s), and the statistic of ``e_j = wrap(d_j - d_k)``, with ``d = heading - gyro_heading``,
-    over them, rad: the median of ``|e_j| - gyro_scale_error * |H_k - H_j|`` (``H = gyro_heading``,
-    unwrapped), how far the current epoch ``k`` sits from the gyro-propagated headings of the others
-    beyond what a gyro scale error could explain; or (``"variance"``, the paper's) the sample standard
-    deviation of ``e_j``. NaN where the current epoch did not pass. Taking ``e_j`` against the current
-    epoch keeps both free of the wrap at 180 deg."""
+def _history(t: np.ndarray, cfg: TcHeadingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Epoch indices (E, m) of each epoch's reliability history, the epoch itself first (the last
+    ``cfg.reliability_s``, or the last ``cfg.reliability_epochs`` epochs), and which lie inside it."""
     if cfg.reliability_epochs is None:
         span = cfg.reliability_s
-        jc, inside = _trailing(t, np.arange(t.size), _epochs_within(t, span) + 1, span + 1e-9)
-    else:
-        jc, inside = _trailing(t, np.arange(t.size), cfg.reliability_epochs, np.inf)
+        return _trailing(t, np.arange(t.size), _epochs_within(t, span) + 1, span + 1e-9)
+    return _trailing(t, np.arange(t.size), cfg.reliability_epochs, np.inf)
+
+
+def _deviation(e, gyro_k, gyro_j, cfg: TcHeadingConfig):
+    """The reliability statistic over the last axis of ``e`` (NaN entries take no part), rad: the
+    median of ``|e_j| - gyro_scale_error * |H_k - H_j|``, or (``"variance"``) the sample standard
+    deviation of ``e_j``; NaN where no entry (or, for the standard deviation, one) is left."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # no entries: no statistic
+        if cfg.reliability_statistic == "variance":
+            return np.nanstd(e, axis=-1, ddof=1)
+        allowed = cfg.reliability_gyro_scale_error * np.abs(gyro_k - gyro_j)
+        return np.nanmedian(np.abs(e) - allowed, axis=-1)
+
+
+def _reliability(t, heading, gyro_heading, ok, cfg: TcHeadingConfig):
+    """Per epoch (E,): how many epochs of the history (:func:`_history`, the current one included)
+    passed, how far back the oldest of them lies (s), and the statistic (:func:`_deviation`) of
+    ``e_j = wrap(d_j - d_k)``, with ``d = heading - gyro_heading`` (``H``, unwrapped), over them: how
+    far the current epoch ``k`` sits from the gyro-propagated headings of the others beyond what a gyro
+    scale error could explain. NaN where the current epoch did not pass. Taking ``e_j`` against the
+    current epoch keeps it free of the wrap at 180 deg."""
+    jc, inside = _history(t, cfg)
     d = np.where(ok, heading - gyro_heading, np.nan)
     passed = inside & ok[jc]
     e = np.where(passed, wrap_angle(d[jc] - d[:, None]), np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # epochs that did not pass: no statistic
-        if cfg.reliability_statistic == "variance":
-            deviation = np.nanstd(e, axis=1, ddof=1)
-        else:
-            allowed = cfg.reliability_gyro_scale_error * np.abs(gyro_heading[:, None] - gyro_heading[jc])
-            deviation = np.nanmedian(np.abs(e) - allowed, axis=1)
+    deviation = _deviation(e, gyro_heading[:, None], gyro_heading[jc], cfg)
     oldest = np.max(np.where(passed, t[:, None] - t[jc], 0.0), axis=1)
     return passed.sum(1), oldest, deviation
+
+
+def reliability_test(t_s, heading_rad, gyro_heading_rad, reason, cfg: TcHeadingConfig) -> np.ndarray:
+    """Test 5 of the module text, the reliability of the headings that passed tests 1-4.
+
+    Parameters
+    ----------
+    t_s : (E,) epoch times, s, increasing.
+    heading_rad : (E,) estimated headings, rad (any value where tests 1-4 failed).
+    gyro_heading_rad : (E,) the gyro-propagated heading, rad, unwrapped.
+    reason : (E,) :class:`TcReason` codes of tests 1-4, ``ACCEPTED`` where an epoch passed them.
+    cfg : the reliability settings (``reliability_*``).
+
+    Returns
+    -------
+    (E,) int8, a copy of ``reason`` with ``SHORT_HISTORY`` or ``UNRELIABLE`` where test 5 refuses.
+    """
+    t, reason = np.asarray(t_s, dtype=float), np.array(reason, dtype=np.int8)
+    ok = reason == TcReason.ACCEPTED
+    if cfg.reliability_history == "accepted":
+        return _sequential_test(t, heading_rad, gyro_heading_rad, ok, reason, cfg)
+    n_passed, back, deviation = _reliability(t, heading_rad, gyro_heading_rad, ok, cfg)
+    short = (n_passed < cfg.reliability_min_epochs) | (back < cfg.reliability_min_span_s)
+    reason[ok & short] = TcReason.SHORT_HISTORY
+    # NaN fails: a standard deviation of a single epoch says nothing
+    reason[ok & ~short & ~(deviation <= np.radians(cfg.reliability_max_deviation_deg))] = TcReason.UNRELIABLE
+    return reason
+
+
+def _sequential_test(t, heading, gyro_heading, ok, reason, cfg: TcHeadingConfig) -> np.ndarray:
+    """``reliability_history = "accepted"``: test 5 in time order. Where an epoch's history holds
+    enough accepted epochs (``reliability_min_epochs``, the oldest ``reliability_min_span_s`` back),
+    they and the epoch itself decide, and an epoch they refuse is *vetoed*: it takes no part in any
+    later test. Elsewhere the epochs of the history that passed tests 1-4 and were not vetoed decide
+    (the default's test, less the vetoed). ``reason`` (E,) is filled in for the epochs ``ok``."""
+    jc, inside = _history(t, cfg)
+    d = heading - gyro_heading
+    accepted, vetoed = np.zeros(t.size, dtype=bool), np.zeros(t.size, dtype=bool)
+    limit = np.radians(cfg.reliability_max_deviation_deg)
+
+    def enough(hist, k):
+        return hist.size >= cfg.reliability_min_epochs and t[k] - t[hist].min() >= cfg.reliability_min_span_s
+
+    def passes(hist, k):  # NaN fails: a standard deviation of a single epoch says nothing
+        return _deviation(wrap_angle(d[hist] - d[k]), gyro_heading[k], gyro_heading[hist], cfg) <= limit
+
+    for k in np.flatnonzero(ok):  # each decision enters the histories of the epochs after it
+        hist = jc[k][inside[k]]
+        by_accepted = hist[accepted[hist] | (hist == k)]
+        if enough(by_accepted, k):
+            accepted[k] = passes(by_accepted, k)
+            vetoed[k] = not accepted[k]
+        else:
+            by_passed = hist[ok[hist] & ~vetoed[hist]]
+            if not enough(by_passed, k):
+                reason[k] = TcReason.SHORT_HISTORY
+                continue
+            accepted[k] = passes(by_passed, k)
+        reason[k] = TcReason.ACCEPTED if accepted[k] else TcReason.UNRELIABLE
+    return reason
 
 
 def tc_heading(
@@ -525,12 +605,7 @@ def tc_heading(
     ]
     for bad, code in checks:
         reason[(reason == TcReason.ACCEPTED) & bad] = code
-    ok = reason == TcReason.ACCEPTED
-    n_passed, back, deviation = _reliability(t, out["heading"], H0, ok, cfg)
-    short = (n_passed < cfg.reliability_min_epochs) | (back < cfg.reliability_min_span_s)
-    reason[ok & short] = TcReason.SHORT_HISTORY
-    # NaN fails: a standard deviation of a single epoch says nothing
-    reason[ok & ~short & ~(deviation <= np.radians(cfg.reliability_max_deviation_deg))] = TcReason.UNRELIABLE
+    reason = reliability_test(t, out["heading"], H0, reason, cfg)
     return TcHeadingResult(
         t_gps_s=t,
         heading_rad=out["heading"],
