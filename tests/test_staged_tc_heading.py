@@ -371,6 +371,17 @@ PAPER_RELIABILITY = {
 }
 
 
+def reliability_series(seed, n, *, noise_rad, off_deg, off_share):
+    """10 Hz epochs (s), a wandering gyro heading, headings at a constant offset to it near the wrap
+    (with noise, and ``off_share`` of them ``off_deg`` off) and the epochs that passed tests 1-4."""
+    rng = np.random.default_rng(seed)
+    t = 1000.0 + 0.1 * np.arange(n)
+    gyro = np.cumsum(rng.normal(0.0, 0.05, n))
+    off = np.radians(off_deg) * (rng.random(n) < off_share)
+    heading = wrap_angle(gyro + 3.1 + rng.normal(0.0, noise_rad, n) + off)
+    return t, gyro, heading, rng.random(n) < 0.8
+
+
 @pytest.mark.parametrize(
     "settings",
     [{}, {"reliability_s": 3.0}, PAPER_RELIABILITY, {**PAPER_RELIABILITY, "reliability_epochs": 4}],
@@ -380,12 +391,8 @@ def test_reliability_statistic_matches_a_direct_loop(settings):
     history: the median of |e| less the allowance, or the sample standard deviation of e, with
     ``e = wrap(d_j - d_k)``; epochs that did not pass tests 1-4 take no part, and the wrap at 180 deg
     does not show."""
-    rng = np.random.default_rng(5)
-    n = 200
-    t = 1000.0 + 0.1 * np.arange(n)
-    gyro = np.cumsum(rng.normal(0.0, 0.05, n))
-    heading = wrap_angle(gyro + 3.1 + rng.normal(0.0, 0.02, n) + np.radians(4.0) * (rng.random(n) < 0.05))
-    ok = rng.random(n) < 0.8
+    t, gyro, heading, ok = reliability_series(5, 200, noise_rad=0.02, off_deg=4.0, off_share=0.05)
+    n = t.size
     cfg = TcHeadingConfig(**settings)
     n_passed, oldest, deviation = _reliability(t, heading, gyro, ok, cfg)
     d = heading - gyro
@@ -422,12 +429,7 @@ def test_accepted_history_matches_a_direct_loop(settings):
     """reliability_history = "accepted" against a plain loop in time order: where an epoch's history
     holds enough accepted epochs, they and the epoch decide, and an epoch they refuse is left out of
     every later history; elsewhere every epoch that passed tests 1-4 and was not left out decides."""
-    rng = np.random.default_rng(8)
-    n = 400
-    t = 1000.0 + 0.1 * np.arange(n)
-    gyro = np.cumsum(rng.normal(0.0, 0.05, n))
-    heading = wrap_angle(gyro + 3.1 + rng.normal(0.0, 0.01, n) + np.radians(3.0) * (rng.random(n) < 0.2))
-    ok = rng.random(n) < 0.8
+    t, gyro, heading, ok = reliability_series(8, 400, noise_rad=0.01, off_deg=3.0, off_share=0.2)
     before = np.where(ok, TcReason.ACCEPTED, TcReason.LOW_SPEED)
     cfg = TcHeadingConfig(**settings, reliability_history="accepted")
     got = reliability_test(t, heading, gyro, before, cfg)
