@@ -421,7 +421,22 @@ def _calibration_notes(metrics: dict) -> list[str]:
                 "as off its growing-history fit: what it calibrates has probably drifted since, and the fit "
                 f"reports the old value ({remedy}; README, long drives)"
             )
-    return notes + _refinement_notes(cal) + _tc_cn0_notes(metrics)
+    return notes + _refinement_notes(cal) + _tc_cn0_notes(metrics) + _receiver_track_notes(metrics)
+
+
+def _receiver_track_notes(metrics: dict) -> list[str]:
+    """With ``receiver_track = "dead-reckoning"``: how far the first pass moved the receiver positions
+    the line of sight is computed from, or why the fixes' track stands."""
+    r = metrics.get("receiver_track")
+    if r is None:
+        return []
+    if r["source"] != "dead-reckoning":
+        return [f"note: the receiver track through the fixes stands: {r['reason']} (receiver_track)"]
+    return [
+        f"note: the line of sight is computed on a first imu+gps-tc pass, moved onto {r['n_fixes_used']} "
+        f"of {r['n_fixes']} single-point fixes: {r['change_median_m']:.1f} m from the fixes' track at the "
+        f"median, {r['change_max_m']:.0f} m at most (receiver_track; metrics.json receiver_track)"
+    ]
 
 
 def _tc_cn0_notes(metrics: dict) -> list[str]:

@@ -19,7 +19,7 @@ from dr_fg import __version__
 from dr_fg.antenna import body_motion
 from dr_fg.can_timing import CanTimeOffset, estimate_can_time_offset
 from dr_fg.can_units import CanUnits, can_unit_ratios, check_can_units
-from dr_fg.errors import ConfigError, DataError, DrFgError
+from dr_fg.errors import ConfigError, DataError, DrFgError, EstimationError
 from dr_fg.evaluate import availability, evaluate_trajectory, reference_trajectory
 from dr_fg.frames import mounting_change
 from dr_fg.gnss.velocity import DopplerVelocityConfig
@@ -27,6 +27,7 @@ from dr_fg.graph import methods as joint
 from dr_fg.graph.config import JointConfig
 from dr_fg.io.containers import CanLog, Drive, time_in_gaps
 from dr_fg.products import GnssProducts, gnss_products
+from dr_fg.receiver_track import dead_reckoned_positions
 from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
 from dr_fg.staged.correction import CorrectionConfig, HeadingFixes, removed_crab_rad
@@ -70,6 +71,13 @@ class RunConfig(BaseModel):
         description="How late can.csv's stamps run against GPS time, s, taken off them before any method "
         "runs; 'estimate': the offset estimated from the yaw rate against the Doppler headings in the "
         "turns (dr_fg.can_timing), taken off where it is significant. Every run reports the estimate.",
+    )
+    receiver_track: Literal["fixes", "dead-reckoning"] = Field(
+        "fixes",
+        description="Receiver positions for the line of sight: 'fixes', the robust track through the "
+        "single-point fixes; 'dead-reckoning', a first imu+gps-tc pass moved onto the fixes by one robust "
+        "offset (dr_fg.receiver_track), on which every GNSS product is computed again before the methods "
+        "run. Beyond the paper, off by default (README, Methods: the figures).",
     )
     velocity: DopplerVelocityConfig = DopplerVelocityConfig()
     wheel_scale: WheelScaleConfig = WheelScaleConfig()
@@ -519,6 +527,32 @@ CAMERA_METHODS = ("vo", "vo+gps", "vo+gps-tc")
 """Methods that need the drive's camera images (the joint methods run without them)."""
 
 
+def dead_reckoned_products(drive: Drive, gnss: GnssProducts, config: RunConfig) -> tuple[GnssProducts, dict]:
+    """The GNSS products computed again on a receiver track from a first ``imu+gps-tc`` pass
+    (:mod:`dr_fg.receiver_track`), and what it did, JSON-ready. A drive whose first pass finds no
+    heading, or whose receiver is static, keeps ``gnss``; the dict says why."""
+    if gnss.rx.fix_ecef_m is None:
+        return gnss, {"source": "fixes", "reason": "a static receiver (the file's APPROX POSITION)"}
+    try:
+        first = _method_imu_gps_tc(RunContext(drive, config, gnss)).trajectory
+    except EstimationError as err:
+        return gnss, {"source": "fixes", "reason": f"the first imu+gps-tc pass failed: {err}"}
+    rx, offset = dead_reckoned_positions(
+        gnss.rx, gnss.t_gps_s, first, drive.origin, drive.antenna_lever_arm_m
+    )
+    moved = gnss_products(drive.gnss, drive.ephemerides, drive.origin, velocity_config=config.velocity, rx=rx)
+    before = np.linalg.norm(gnss.rx.pos_ecef_m - rx.pos_ecef_m, axis=1)
+    return moved, {
+        "source": "dead-reckoning",
+        "offset_enu_m": [float(v) for v in offset.offset_enu_m],
+        "n_fixes": offset.n_fixes,
+        "n_fixes_used": offset.n_used,
+        "fix_distance_median_m": offset.median_distance_m,
+        "change_median_m": float(np.median(before)),
+        "change_max_m": float(before.max()),
+    }
+
+
 def resolve_methods(requested: tuple[str, ...], drive: Drive) -> tuple[tuple[str, ...], dict[str, str]]:
     """The methods to run on ``drive`` and, for ``('all',)``, those left out with the reason.
 
@@ -590,9 +624,16 @@ class Pipeline:
         units, timing = self._timed("can checks", lambda: can_checks(drive, gnss, self.config))
         applied = applied_can_time_offset(timing, self.config)
         logged_can, drive = drive.can, can_shifted(drive, applied)
+        track = None
+        if self.config.receiver_track == "dead-reckoning":
+            gnss, track = self._timed(
+                "receiver track", lambda: dead_reckoned_products(drive, gnss, self.config)
+            )
         ctx = RunContext(drive, self.config, gnss, self.progress)
         results = {m: self._timed(m, lambda m=m: METHODS[m](ctx)) for m in methods}
         metrics = self._evaluate(ctx, results)
+        if track is not None:
+            metrics["receiver_track"] = track
         metrics["skipped_methods"] = skipped
         metrics["can_timing"] = can_timing_metrics(timing, applied, logged_can)
         metrics["can_gaps"] = can_gap_metrics(drive)

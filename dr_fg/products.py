@@ -29,12 +29,16 @@ class ReceiverPositions:
     ``source`` per epoch: 0 = the file's static APPROX POSITION, 1 = the robust track through this
     epoch's own single-point fix, 2 = the track where this epoch has no fix (fewer than 4 pseudoranges),
     3 = the track where this epoch's fix was rejected as an outlier (NLOS pseudoranges in a canyon put
-    single fixes hundreds of metres off). The position matters: the line of sight turns by
+    single fixes hundreds of metres off), 4 = a dead-reckoned track moved onto the fixes
+    (:mod:`dr_fg.receiver_track`). The position matters: the line of sight turns by
     ``error / 20,000 km``, which times a satellite speed of ~3.9 km/s is 0.02 m/s of range rate per 100 m.
+    ``fix_ecef_m`` (E, 3) holds the single-point fixes themselves (NaN where an epoch has none; None for
+    a static receiver).
     """
 
     pos_ecef_m: np.ndarray
     source: np.ndarray
+    fix_ecef_m: np.ndarray | None = None
 
     @property
     def n_held(self) -> int:
@@ -79,7 +83,7 @@ def receiver_positions(
     track = np.column_stack([np.interp(t, tv[inlier], med[inlier, k]) for k in range(3)])
     source = np.full(E, 2)
     source[np.flatnonzero(valid)] = np.where(inlier, 1, 3)
-    return ReceiverPositions(track, source)
+    return ReceiverPositions(track, source, np.where(valid[:, None], pos, np.nan))
 
 
 @dataclass(frozen=True)
@@ -130,9 +134,16 @@ def gnss_products(
     origin: Origin,
     *,
     velocity_config: DopplerVelocityConfig | None = None,
+    rx: ReceiverPositions | None = None,
 ) -> GnssProducts:
-    """Compute :class:`GnssProducts` for a drive whose ENU frame sits at ``origin``."""
-    rx = receiver_positions(obs, eph)
+    """Compute :class:`GnssProducts` for a drive whose ENU frame sits at ``origin``, on the receiver
+    positions ``rx`` (default: :func:`receiver_positions`, the robust track through the fixes)."""
+    if rx is None:
+        rx = receiver_positions(obs, eph)
+    elif rx.pos_ecef_m.shape != (obs.n_epochs, 3):
+        raise DataError(
+            f"receiver positions of shape {rx.pos_ecef_m.shape} for {obs.n_epochs} epochs", obs.source
+        )
     sat = satellite_states_at_reception(obs, eph, rx.pos_ecef_m)
     los = line_of_sight(rx.pos_ecef_m[:, None, :], sat.pos_ecef_m)
     el, az = elevation_azimuth(rx.pos_ecef_m[:, None, :], sat.pos_ecef_m)

@@ -313,6 +313,20 @@ def test_the_table_counts_the_signals_the_c_n0_template_left_out(capsys):
     assert "note:" not in capsys.readouterr().out
 
 
+def test_the_table_notes_the_dead_reckoned_receiver_track(capsys):
+    """The demo drive's figures with receiver_track = "dead-reckoning", and a first pass that failed."""
+    track = {"source": "dead-reckoning", "n_fixes": 1364, "n_fixes_used": 682, "change_median_m": 31.44}
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": track | {"change_max_m": 201.1}})
+    out = " ".join(capsys.readouterr().out.split())
+    assert (
+        "moved onto 682 of 1364 single-point fixes: 31.4 m from the fixes' track at the median, 201 m" in out
+    )
+    failed = {"source": "fixes", "reason": "the first imu+gps-tc pass failed: no accepted absolute heading"}
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": failed})
+    out = " ".join(capsys.readouterr().out.split())
+    assert "note: the receiver track through the fixes stands: the first imu+gps-tc pass failed" in out
+
+
 def test_the_table_notes_a_calibration_without_references(capsys):
     """A 1 Hz receiver in the simulated canyon (seed 0) left the wheel-scale fit 6 conventional fixes,
     none of them with two more within the 1 s variation window."""

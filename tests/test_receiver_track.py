@@ -1,0 +1,149 @@
+"""The receiver track for the line of sight from a dead-reckoned trajectory (dr_fg.receiver_track)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dr_fg.errors import DataError
+from dr_fg.frames import ecef_to_enu, enu_to_ecef, rot_zyx
+from dr_fg.io import load_drive
+from dr_fg.io.containers import Origin
+from dr_fg.pipeline import Pipeline, RunConfig, dead_reckoned_products
+from dr_fg.products import ReceiverPositions, gnss_products
+from dr_fg.receiver_track import SOURCE_DEAD_RECKONED, dead_reckoned_positions
+from dr_fg.sim import simulate
+from dr_fg.trajectory import Trajectory
+
+ORIGIN = Origin(lat_deg=35.69, lon_deg=139.70, height_m=40.0)
+LEVER = np.array([1.2, -0.3, 1.5])
+
+
+def arc(n=300):
+    """A body trajectory turning through 90 deg at 10 m/s, 20 Hz, and its antenna positions (ENU m)."""
+    t = 1000.0 + 0.05 * np.arange(n)
+    yaw = np.linspace(0.3, 0.3 + np.pi / 2, n)
+    step = 0.5 * np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros(n)])
+    p = np.cumsum(step, axis=0)
+    R = rot_zyx(yaw, np.zeros(n), np.zeros(n))
+    antenna = p + np.einsum("nij,j->ni", R, LEVER)
+    return Trajectory(t, p, R), antenna
+
+
+def fixes_rx(antenna_enu, fix_enu):
+    """Receiver positions holding ``fix_enu`` as the single-point fixes (the track itself does not
+    matter to the dead-reckoned one)."""
+    fix = enu_to_ecef(fix_enu, ORIGIN)
+    return ReceiverPositions(enu_to_ecef(antenna_enu, ORIGIN), np.ones(len(fix), int), fix)
+
+
+def test_the_track_is_moved_onto_the_fixes_among_gross_outliers():
+    """Truth = the dead-reckoned track plus an unknown start error; 70 % of the fixes scatter by 3 m
+    about the truth, 30 % lie 100-400 m off (reflected pseudoranges). The moved track lies on the truth
+    within half a metre, and the offset is the start error."""
+    traj, antenna = arc()
+    start_error = np.array([15.0, -40.0, 5.0])
+    rng = np.random.default_rng(3)
+    n = len(traj.t_s)
+    fix = antenna + start_error + rng.normal(0.0, 3.0, (n, 3))
+    gross = rng.random(n) < 0.3
+    direction = rng.normal(size=(n, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    fix[gross] += direction[gross] * rng.uniform(100.0, 400.0, (gross.sum(), 1))
+    fix[::17] = np.nan  # epochs without a fix
+    rx, off = dead_reckoned_positions(fixes_rx(antenna, fix), traj.t_s, traj, ORIGIN, LEVER)
+    got = ecef_to_enu(rx.pos_ecef_m, ORIGIN)
+    assert np.abs(got - (antenna + start_error)).max() < 0.5
+    np.testing.assert_allclose(off.offset_enu_m, start_error, atol=0.5)
+    assert off.n_fixes == np.count_nonzero(np.isfinite(fix).all(axis=1))
+    # the fixes within 30 m pull (a 3 m scatter in 3-D stays inside), the gross ones do not
+    valid = np.isfinite(fix).all(axis=1)
+    assert off.n_used == np.count_nonzero(valid & ~gross)
+    assert np.all(rx.source == SOURCE_DEAD_RECKONED)
+    assert rx.fix_ecef_m is not None and np.array_equal(
+        np.isnan(rx.fix_ecef_m), np.isnan(enu_to_ecef(fix, ORIGIN))
+    )
+
+
+def test_exact_fixes_give_the_antenna_through_its_lever_arm_and_a_shift_is_undone():
+    """Independent formula: with exact fixes the track is body + R_enu_body lever at every epoch, GNSS
+    epochs between the poses included; shifting the dead-reckoned trajectory changes only the offset."""
+    traj, antenna = arc()
+    t = traj.t_s[::3] + 0.01  # epochs between poses: positions interpolated, attitude the next pose's
+    body = np.column_stack([np.interp(t, traj.t_s, traj.p_enu_m[:, k]) for k in range(3)])
+    R_next = traj.R_enu_body[np.searchsorted(traj.t_s, t)]
+    expected = body + np.einsum("nij,j->ni", R_next, LEVER)
+    rx = fixes_rx(expected, expected)
+    a, off_a = dead_reckoned_positions(rx, t, traj, ORIGIN, LEVER)
+    np.testing.assert_allclose(ecef_to_enu(a.pos_ecef_m, ORIGIN), expected, atol=1e-6)
+    np.testing.assert_allclose(off_a.offset_enu_m, 0.0, atol=1e-6)
+    shift = np.array([-7.0, 3.0, 0.5])
+    moved = Trajectory(traj.t_s, traj.p_enu_m + shift, traj.R_enu_body)
+    b, off_b = dead_reckoned_positions(rx, t, moved, ORIGIN, LEVER)
+    np.testing.assert_allclose(b.pos_ecef_m, a.pos_ecef_m, atol=1e-6)
+    np.testing.assert_allclose(off_b.offset_enu_m, -shift, atol=1e-6)
+
+
+def test_a_track_without_fixes_is_refused():
+    traj, antenna = arc(20)
+    ecef = enu_to_ecef(antenna, ORIGIN)
+    with pytest.raises(DataError, match="needs single-point fixes"):
+        dead_reckoned_positions(ReceiverPositions(ecef, np.zeros(20, int)), traj.t_s, traj, ORIGIN, LEVER)
+    with pytest.raises(DataError, match="needs single-point fixes"):
+        no_fix = ReceiverPositions(ecef, np.ones(20, int), np.full((20, 3), np.nan))
+        dead_reckoned_positions(no_fix, traj.t_s, traj, ORIGIN, LEVER)
+    with pytest.raises(DataError, match="19 fixes for 20 GNSS epochs"):
+        dead_reckoned_positions(fixes_rx(antenna[:19], antenna[:19]), traj.t_s, traj, ORIGIN, LEVER)
+
+
+@pytest.fixture(scope="module")
+def canyon(tmp_path_factory):
+    path = simulate("shinjuku", tmp_path_factory.mktemp("sim") / "c", seed=3, length_m=250.0, camera=False)
+    return path, load_drive(path)
+
+
+def _error_m(drive, rx):
+    ref = drive.reference
+    truth = np.column_stack([np.interp(drive.gnss.t_gps_s, ref.t_s, ref.p_enu_m[:, k]) for k in range(3)])
+    truth[:, 2] += drive.antenna_lever_arm_m[2]  # the simulated car stays level
+    return np.linalg.norm(ecef_to_enu(rx.pos_ecef_m, drive.origin) - truth, axis=1)
+
+
+def test_a_run_on_the_dead_reckoned_track_sees_the_receiver_where_it_is(canyon):
+    """On a simulated canyon drive the first imu+gps-tc pass puts the receiver several times closer to
+    the truth than the track through the fixes, every product is computed on it, and metrics.json
+    says what was done; by default nothing of it happens."""
+    path, drive = canyon
+    cfg = RunConfig.build(methods=("imu+gps-tc",), receiver_track="dead-reckoning")
+    ctx, _, metrics = Pipeline(path, cfg).estimate(drive)
+    base_ctx, _, base_metrics = Pipeline(path, RunConfig.build(methods=("imu+gps-tc",))).estimate(drive)
+    assert "receiver_track" not in base_metrics
+    assert np.all(ctx.gnss.rx.source == SOURCE_DEAD_RECKONED)
+    new, old = _error_m(drive, ctx.gnss.rx), _error_m(drive, base_ctx.gnss.rx)
+    assert np.median(new) < 0.5 * np.median(old) and np.percentile(new, 95) < 0.5 * np.percentile(old, 95)
+    track = metrics["receiver_track"]
+    assert track["source"] == "dead-reckoning" and 0 < track["n_fixes_used"] <= track["n_fixes"]
+    again = gnss_products(drive.gnss, drive.ephemerides, drive.origin, rx=ctx.gnss.rx)
+    np.testing.assert_array_equal(again.los_enu, ctx.gnss.los_enu)
+    assert not np.allclose(ctx.gnss.los_enu, base_ctx.gnss.los_enu, equal_nan=True)
+
+
+def test_a_static_receiver_or_a_first_pass_without_headings_keeps_the_fixes(canyon):
+    path, drive = canyon
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    static = replace(gnss, rx=ReceiverPositions(gnss.rx.pos_ecef_m, np.zeros(gnss.t_gps_s.size, int)))
+    kept, why = dead_reckoned_products(drive, static, RunConfig())
+    assert kept is static and why == {
+        "source": "fixes",
+        "reason": "a static receiver (the file's APPROX POSITION)",
+    }
+    blind = RunConfig.build(tc={"min_satellites": 40})  # no window can pass: no TC heading at all
+    kept, why = dead_reckoned_products(drive, gnss, blind)
+    assert kept is gnss and why["source"] == "fixes"
+    assert why["reason"].startswith("the first imu+gps-tc pass failed: no accepted absolute heading")
+    with pytest.raises(DataError, match="receiver positions of shape"):
+        gnss_products(
+            drive.gnss, drive.ephemerides, drive.origin, rx=replace(gnss.rx, pos_ecef_m=np.zeros((3, 3)))
+        )
