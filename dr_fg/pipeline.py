@@ -542,9 +542,11 @@ def dead_reckoned_products(drive: Drive, gnss: GnssProducts, config: RunConfig) 
     )
     moved = gnss_products(drive.gnss, drive.ephemerides, drive.origin, velocity_config=config.velocity, rx=rx)
     before = np.linalg.norm(gnss.rx.pos_ecef_m - rx.pos_ecef_m, axis=1)
+    median = np.median(offset.offset_enu_m, axis=0)
     return moved, {
         "source": "dead-reckoning",
-        "offset_enu_m": [float(v) for v in offset.offset_enu_m],
+        "offset_enu_m": [float(v) for v in median],
+        "offset_spread_m": float(np.linalg.norm(offset.offset_enu_m - median, axis=1).max()),
         "n_fixes": offset.n_fixes,
         "n_fixes_used": offset.n_used,
         "fix_distance_median_m": offset.median_distance_m,

@@ -7,11 +7,11 @@ km``, and times a satellite speed of ~3.9 km/s that is 0.04 m/s of range rate at
 and time-dependent bias of the Doppler models, twice the simulated noise of a strong signal.
 
 A dead-reckoned trajectory (wheel + gyro, corrected by the TC heading) keeps its shape to decimetres
-over hundreds of metres; only where it sits is unknown. Moved onto the fixes by one robust offset
-(the per-axis median of ``fix - track`` over the fixes within ``max_deviation_m`` of it, found by
-iteration from the median of all), it puts the receiver within 8 m of the truth at the median on that
-drive. :func:`dead_reckoned_positions` builds it; ``RunConfig.receiver_track = "dead-reckoning"`` runs
-a first ``imu+gps-tc`` pass for it and computes every product again on it.
+over hundreds of metres; only where it sits is unknown. Moved onto the fixes by a robust offset (the
+per-axis median of ``fix - track`` over the fixes of a 120 s window within ``max_deviation_m`` of it,
+found by iteration from the median of all), it puts the receiver within 8 m of the truth at the
+median on that drive. :func:`dead_reckoned_positions` builds it; ``RunConfig.receiver_track =
+"dead-reckoning"`` runs a first ``imu+gps-tc`` pass for it and computes every product again on it.
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ class TrackOffset:
 
     Attributes
     ----------
-    offset_enu_m : (3,) the offset added to the track, ENU m.
+    offset_enu_m : (E, 3) the offset added to the track at each GNSS epoch, ENU m.
     n_fixes : epochs with a single-point fix.
-    n_used : fixes within ``max_deviation_m`` of the moved track, whose median the offset is.
+    n_used : fixes within ``max_deviation_m`` of the moved track, whose medians the offset is.
     median_distance_m : median distance of the used fixes from the moved track, m.
     """
 
@@ -55,19 +55,25 @@ def dead_reckoned_positions(
     origin: Origin,
     lever_arm_body_m,
     *,
+    window_s: float = 120.0,
     max_deviation_m: float = 30.0,
     max_iterations: int = 10,
 ) -> tuple[ReceiverPositions, TrackOffset]:
     """The antenna's positions along ``trajectory`` at the GNSS epochs, moved onto the fixes of ``rx``.
 
+    The offset is the per-axis median of ``fix - track`` over the fixes within ``window_s / 2`` of a
+    grid time (every ``window_s / 8``), interpolated between them: one constant over a drive shorter
+    than the window, a slowly varying one where a long drive's dead reckoning drifts by metres.
+
     Parameters
     ----------
     rx : receiver positions whose ``fix_ecef_m`` holds the single-point fixes (E, 3), ECEF m.
-    t_gps_s : (E,) GNSS epoch times, s (the trajectory's time base); outside the trajectory's span its
-        end poses are held.
+    t_gps_s : (E,) GNSS epoch times, s (the trajectory's time base), increasing; outside the
+        trajectory's span its end poses are held.
     trajectory : the body's dead-reckoned poses in the drive's ENU frame (positions m).
     origin : the ENU frame's origin.
     lever_arm_body_m : (3,) antenna position in the body frame, m.
+    window_s : span of fixes each offset is the median of, s.
     max_deviation_m : fixes farther than this from the moved track do not pull it (at least half of the
         fixes always do).
     max_iterations : iterations of the offset.
@@ -87,18 +93,39 @@ def dead_reckoned_positions(
     body = np.column_stack([np.interp(t, trajectory.t_s, trajectory.p_enu_m[:, k]) for k in range(3)])
     antenna = body + trajectory.R_enu_body[nearest] @ np.asarray(lever_arm_body_m, dtype=float)
     valid = np.isfinite(rx.fix_ecef_m).all(axis=1)
+    tf = t[valid]
     d = ecef_to_enu(rx.fix_ecef_m[valid], origin) - antenna[valid]
-    offset = np.median(d, axis=0)
-    used = np.ones(d.shape[0], dtype=bool)
+    grid = np.arange(tf[0], tf[-1] + window_s / 8.0, window_s / 8.0)
+    used = np.ones(tf.size, dtype=bool)
     for _ in range(max_iterations):
-        r = np.linalg.norm(d - offset, axis=1)
+        at_fixes = _offset_at(tf, grid, _windowed_median(tf, d, used, grid, window_s / 2.0))
+        r = np.linalg.norm(d - at_fixes, axis=1)
         now = r <= max(max_deviation_m, float(np.median(r)))
-        offset = np.median(d[now], axis=0)
         if np.array_equal(now, used):
             break
         used = now
-    r = np.linalg.norm(d[used] - offset, axis=1)
+    grid_offset = _windowed_median(tf, d, used, grid, window_s / 2.0)
+    offset = _offset_at(t, grid, grid_offset)
+    r = np.linalg.norm(d[used] - _offset_at(tf, grid, grid_offset)[used], axis=1)
     positions = ReceiverPositions(
         enu_to_ecef(antenna + offset, origin), np.full(t.size, SOURCE_DEAD_RECKONED), rx.fix_ecef_m
     )
     return positions, TrackOffset(offset, int(valid.sum()), int(used.sum()), float(np.median(r)))
+
+
+def _windowed_median(tf, d, used, grid, half_s) -> np.ndarray:
+    """(G, 3) per grid time the per-axis median of ``d`` over the used fixes within ``half_s`` of it;
+    NaN where there are none."""
+    out = np.full((grid.size, 3), np.nan)
+    lo, hi = np.searchsorted(tf, grid - half_s, "left"), np.searchsorted(tf, grid + half_s, "right")
+    for g, (a, b) in enumerate(zip(lo, hi, strict=True)):
+        if used[a:b].any():
+            out[g] = np.median(d[a:b][used[a:b]], axis=0)
+    return out
+
+
+def _offset_at(t, grid, grid_offset) -> np.ndarray:
+    """(N, 3) the grid's offsets interpolated at ``t`` (held beyond the ends), over the grid times
+    that have one (at least one has: the used fixes are never fewer than half)."""
+    has = np.isfinite(grid_offset[:, 0])
+    return np.column_stack([np.interp(t, grid[has], grid_offset[has, k]) for k in range(3)])

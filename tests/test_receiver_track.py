@@ -56,7 +56,7 @@ def test_the_track_is_moved_onto_the_fixes_among_gross_outliers():
     rx, off = dead_reckoned_positions(fixes_rx(antenna, fix), traj.t_s, traj, ORIGIN, LEVER)
     got = ecef_to_enu(rx.pos_ecef_m, ORIGIN)
     assert np.abs(got - (antenna + start_error)).max() < 0.5
-    np.testing.assert_allclose(off.offset_enu_m, start_error, atol=0.5)
+    np.testing.assert_allclose(off.offset_enu_m, np.broadcast_to(start_error, (300, 3)), atol=0.5)
     assert off.n_fixes == np.count_nonzero(np.isfinite(fix).all(axis=1))
     # the fixes within 30 m pull (a 3 m scatter in 3-D stays inside), the gross ones do not
     valid = np.isfinite(fix).all(axis=1)
@@ -83,7 +83,26 @@ def test_exact_fixes_give_the_antenna_through_its_lever_arm_and_a_shift_is_undon
     moved = Trajectory(traj.t_s, traj.p_enu_m + shift, traj.R_enu_body)
     b, off_b = dead_reckoned_positions(rx, t, moved, ORIGIN, LEVER)
     np.testing.assert_allclose(b.pos_ecef_m, a.pos_ecef_m, atol=1e-6)
-    np.testing.assert_allclose(off_b.offset_enu_m, -shift, atol=1e-6)
+    np.testing.assert_allclose(off_b.offset_enu_m, np.broadcast_to(-shift, (len(t), 3)), atol=1e-6)
+
+
+def test_a_drifting_track_is_followed_window_by_window():
+    """Ten minutes of dead reckoning that drifts 30 m away from the truth (east, linearly) under fixes
+    that scatter by 3 m: the 120 s windows follow the drift to within 2 m, where one offset for the
+    whole drive (a window longer than the drive) leaves up to 15 m."""
+    n = 6000
+    t = 1000.0 + 0.1 * np.arange(n)
+    truth = np.column_stack([8.0 * (t - t[0]), np.zeros(n), np.zeros(n)])
+    drift = np.column_stack([0.05 * (t - t[0]), np.zeros(n), np.zeros(n)])
+    R = np.broadcast_to(np.eye(3), (n, 3, 3))
+    traj = Trajectory(t, truth - drift, R)
+    fix = truth + np.random.default_rng(4).normal(0.0, 3.0, (n, 3))
+    rx = fixes_rx(truth, fix)
+    windowed, _ = dead_reckoned_positions(rx, t, traj, ORIGIN, np.zeros(3))
+    single, _ = dead_reckoned_positions(rx, t, traj, ORIGIN, np.zeros(3), window_s=2000.0)
+    err_w = np.linalg.norm(ecef_to_enu(windowed.pos_ecef_m, ORIGIN) - truth, axis=1)
+    err_1 = np.linalg.norm(ecef_to_enu(single.pos_ecef_m, ORIGIN) - truth, axis=1)
+    assert err_w.max() < 2.0 and err_1.max() > 14.0
 
 
 def test_a_track_without_fixes_is_refused():
