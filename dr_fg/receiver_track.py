@@ -8,7 +8,7 @@ and time-dependent bias of the Doppler models, twice the simulated noise of a st
 
 A dead-reckoned trajectory (wheel + gyro, corrected by the TC heading) keeps its shape to decimetres
 over hundreds of metres; only where it sits is unknown. Moved onto the fixes by a robust offset (the
-per-axis median of ``fix - track`` over the fixes of a 120 s window within ``max_deviation_m`` of it,
+per-axis median of ``fix - track`` over the fixes of a 600 s window within ``max_deviation_m`` of it,
 found by iteration from the median of all), it puts the receiver within 8 m of the truth at the
 median on that drive. :func:`dead_reckoned_positions` builds it; ``RunConfig.receiver_track =
 "dead-reckoning"`` runs a first ``imu+gps-tc`` pass for it and computes every product again on it.
@@ -55,7 +55,7 @@ def dead_reckoned_positions(
     origin: Origin,
     lever_arm_body_m,
     *,
-    window_s: float = 120.0,
+    window_s: float = 600.0,
     max_deviation_m: float = 30.0,
     max_iterations: int = 10,
 ) -> tuple[ReceiverPositions, TrackOffset]:
@@ -73,7 +73,8 @@ def dead_reckoned_positions(
     trajectory : the body's dead-reckoned poses in the drive's ENU frame (positions m).
     origin : the ENU frame's origin.
     lever_arm_body_m : (3,) antenna position in the body frame, m.
-    window_s : span of fixes each offset is the median of, s.
+    window_s : span of fixes each offset is the median of, s. Not shorter: 120 s windows followed the
+        fixes' own NLOS bias for minutes (simulated 2 km seed 7: 9.4 -> 32 m off at the median).
     max_deviation_m : fixes farther than this from the moved track do not pull it (at least half of the
         fixes always do).
     max_iterations : iterations of the offset.

@@ -87,22 +87,20 @@ def test_exact_fixes_give_the_antenna_through_its_lever_arm_and_a_shift_is_undon
 
 
 def test_a_drifting_track_is_followed_window_by_window():
-    """Ten minutes of dead reckoning that drifts 30 m away from the truth (east, linearly) under fixes
-    that scatter by 3 m: the 120 s windows follow the drift to within 2 m, where one offset for the
-    whole drive (a window longer than the drive) leaves up to 15 m."""
-    n = 6000
-    t = 1000.0 + 0.1 * np.arange(n)
+    """Forty minutes of dead reckoning that drifts 60 m away from the truth (east, linearly) under
+    fixes that scatter by 3 m: the 600 s windows follow the drift to within 5 m (the ends, where a
+    window is one-sided, included), where one offset for the whole drive leaves up to 30 m."""
+    n = 2400
+    t = 1000.0 + 1.0 * np.arange(n)
     truth = np.column_stack([8.0 * (t - t[0]), np.zeros(n), np.zeros(n)])
-    drift = np.column_stack([0.05 * (t - t[0]), np.zeros(n), np.zeros(n)])
-    R = np.broadcast_to(np.eye(3), (n, 3, 3))
-    traj = Trajectory(t, truth - drift, R)
-    fix = truth + np.random.default_rng(4).normal(0.0, 3.0, (n, 3))
-    rx = fixes_rx(truth, fix)
+    drift = np.column_stack([0.025 * (t - t[0]), np.zeros(n), np.zeros(n)])
+    traj = Trajectory(t, truth - drift, np.broadcast_to(np.eye(3), (n, 3, 3)))
+    rx = fixes_rx(truth, truth + np.random.default_rng(4).normal(0.0, 3.0, (n, 3)))
     windowed, _ = dead_reckoned_positions(rx, t, traj, ORIGIN, np.zeros(3))
-    single, _ = dead_reckoned_positions(rx, t, traj, ORIGIN, np.zeros(3), window_s=2000.0)
+    single, _ = dead_reckoned_positions(rx, t, traj, ORIGIN, np.zeros(3), window_s=1e5)
     err_w = np.linalg.norm(ecef_to_enu(windowed.pos_ecef_m, ORIGIN) - truth, axis=1)
     err_1 = np.linalg.norm(ecef_to_enu(single.pos_ecef_m, ORIGIN) - truth, axis=1)
-    assert err_w.max() < 2.0 and err_1.max() > 14.0
+    assert err_w.max() < 5.0 and err_1.max() > 25.0
 
 
 def test_a_track_without_fixes_is_refused():
