@@ -21,7 +21,7 @@ from dr_fg.can_timing import CanTimeOffset, estimate_can_time_offset
 from dr_fg.can_units import CanUnits, can_unit_ratios, check_can_units
 from dr_fg.errors import ConfigError, DataError, DrFgError, EstimationError
 from dr_fg.evaluate import availability, evaluate_trajectory, reference_trajectory
-from dr_fg.frames import mounting_change
+from dr_fg.frames import ecef_to_enu, mounting_change
 from dr_fg.gnss.velocity import DopplerVelocityConfig
 from dr_fg.graph import methods as joint
 from dr_fg.graph.config import JointConfig
@@ -713,6 +713,8 @@ def run_arrays(ctx: RunContext) -> dict[str, dict[str, np.ndarray]]:
         "conv_excluded": v.excluded,
         "conv_valid": conv.usable(),
         "conv_heading_rad": conv.heading_rad,
+        "rx_enu_m": ecef_to_enu(g.rx.pos_ecef_m, ctx.drive.origin),
+        "rx_source": g.rx.source,
     }
     out = {"gnss": gnss}
     if "tc" in ctx._cache:

@@ -129,6 +129,8 @@ def synthetic_gnss(t0_s: float, t1_s: float, rng: np.random.Generator) -> tuple[
         "tc_speed_scale_error": np.where(tc_accepted, 0.001, np.nan),
         "tc_used": tc_used,
         "tc_excluded": tc_excluded,
+        "rx_enu_m": np.column_stack([5.0 * (t - t0_s), np.full(e, 3.0), np.full(e, 1.5)]),
+        "rx_source": np.ones(e, dtype=int),
     }
     return arrays, cls
 

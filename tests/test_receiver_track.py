@@ -11,6 +11,7 @@ from dr_fg.errors import DataError
 from dr_fg.frames import ecef_to_enu, enu_to_ecef, rot_zyx
 from dr_fg.io import load_drive
 from dr_fg.io.containers import Origin
+from dr_fg.io.results_reader import read_results
 from dr_fg.pipeline import Pipeline, RunConfig, dead_reckoned_products
 from dr_fg.products import ReceiverPositions, gnss_products
 from dr_fg.receiver_track import SOURCE_DEAD_RECKONED, dead_reckoned_positions
@@ -122,10 +123,12 @@ def canyon(tmp_path_factory):
 
 
 def _error_m(drive, rx):
+    """Distance of receiver positions (ReceiverPositions, or ENU m) from the simulated antenna, m."""
     ref = drive.reference
     truth = np.column_stack([np.interp(drive.gnss.t_gps_s, ref.t_s, ref.p_enu_m[:, k]) for k in range(3)])
     truth[:, 2] += drive.antenna_lever_arm_m[2]  # the simulated car stays level
-    return np.linalg.norm(ecef_to_enu(rx.pos_ecef_m, drive.origin) - truth, axis=1)
+    enu = rx if isinstance(rx, np.ndarray) else ecef_to_enu(rx.pos_ecef_m, drive.origin)
+    return np.linalg.norm(enu - truth, axis=1)
 
 
 def test_a_run_on_the_dead_reckoned_track_sees_the_receiver_where_it_is(canyon):
@@ -145,6 +148,16 @@ def test_a_run_on_the_dead_reckoned_track_sees_the_receiver_where_it_is(canyon):
     again = gnss_products(drive.gnss, drive.ephemerides, drive.origin, rx=ctx.gnss.rx)
     np.testing.assert_array_equal(again.los_enu, ctx.gnss.los_enu)
     assert not np.allclose(ctx.gnss.los_enu, base_ctx.gnss.los_enu, equal_nan=True)
+
+
+def test_the_results_folder_keeps_the_receiver_positions(canyon, tmp_path):
+    path, drive = canyon
+    cfg = RunConfig.build(methods=("imu+gps-tc",), receiver_track="dead-reckoning")
+    run = Pipeline(path, cfg).run(tmp_path)
+    kept = read_results(run.out_dir).gnss
+    rx = gnss_products(drive.gnss, drive.ephemerides, drive.origin).rx  # recomputed: the default track
+    assert np.all(kept.rx_source == SOURCE_DEAD_RECKONED)
+    assert np.median(_error_m(drive, kept.rx_enu_m)) < 0.5 * np.median(_error_m(drive, rx))
 
 
 def test_a_static_receiver_or_a_first_pass_without_headings_keeps_the_fixes(canyon):

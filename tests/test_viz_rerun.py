@@ -124,6 +124,12 @@ def test_distance_timeline_follows_the_reference(recorded):
     assert d_cm[-1] == pytest.approx(100.0 * run.drive.reference.path_length_m, abs=1.0)
 
 
+def test_the_receiver_positions_are_static_points(recorded):
+    run, rec = recorded
+    points = np.array(rec.static("/world/receiver", "Points3D:positions"))
+    np.testing.assert_allclose(points, read_results(run.results_dir).gnss.rx_enu_m, atol=1e-3)
+
+
 def test_buildings_are_extruded_footprints(recorded):
     _, rec = recorded
     strips = rec.static("/world/buildings", "LineStrips3D:strips")

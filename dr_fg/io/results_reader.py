@@ -63,6 +63,8 @@ _GNSS_OPTIONAL_KEYS = {
     "tc_excluded": (("E", "S"), "b"),
     "tc_cn0_excluded": (("E", "S"), "b"),
     "joint_rejected": (("E", "S"), "b"),
+    "rx_enu_m": (("E", 3), "f"),
+    "rx_source": (("E",), "i"),
 }
 _VO_KEYS = {
     "frame_t_s": (("N",), "f"),
@@ -86,6 +88,8 @@ class GnssSeries:
     :class:`dr_fg.staged.tc_heading.TcReason` code of each epoch (0 where accepted),
     ``tc_cn0_excluded`` the signals it left out by their C/N0 (``[tc] nlos_cn0_deficit_db``);
     ``joint_rejected`` (or None) marks measurements a joint method down-weighted as NLOS.
+    ``rx_enu_m`` (E, 3) the receiver positions the line of sight was computed from, ENU m, and
+    ``rx_source`` their :class:`dr_fg.products.ReceiverPositions` source code (None in runs before them).
     """
 
     t_gps_s: np.ndarray
@@ -106,6 +110,8 @@ class GnssSeries:
     tc_excluded: np.ndarray | None = None
     tc_cn0_excluded: np.ndarray | None = None
     joint_rejected: np.ndarray | None = None
+    rx_enu_m: np.ndarray | None = None
+    rx_source: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

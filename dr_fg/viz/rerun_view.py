@@ -5,7 +5,8 @@ Entity paths (method names escaped as rerun entity-path parts, e.g. ``vo\\+gps``
 
 - ``/world``: ENU, z up. ``/world/reference`` and ``/world/est/<method>``: the whole path as a static
   line strip; ``.../pose``: the pose over time (a transform with its axes). ``/world/buildings``: the
-  simulated buildings as wireframes (from the drive's ``truth/buildings.json``).
+  simulated buildings as wireframes (from the drive's ``truth/buildings.json``). ``/world/receiver``:
+  the receiver positions the line of sight was computed from (static points; runs that kept them).
 - ``/camera/image``: every ``image_stride``-th camera frame (JPEG); ``/camera/tracks``: the tracked
   features of every frame, inliers and outliers in two colours.
 - ``/sky/satellites``: observed satellites per GNSS epoch in a polar sky plot (zenith at the centre,
@@ -50,6 +51,7 @@ from dr_fg.viz.style import (
     CONVENTIONAL_RGB,
     INLIER_RGB,
     OUTLIER_RGB,
+    RECEIVER_RGB,
     REFERENCE_VIEWER_RGB,
     SAT_CLASS_RGB,
     SAT_EXCLUDED,
@@ -118,6 +120,12 @@ def _log_world(rec, results: RunResults, drive: Drive | None, truth: DriveTruth,
         )
     for m, traj in results.trajectories.items():
         _log_path(rec, f"/world/est/{_part(m)}", traj, colors[m], ref)
+    if results.gnss is not None and results.gnss.rx_enu_m is not None:
+        rec.log(
+            "/world/receiver",
+            rr.Points3D(results.gnss.rx_enu_m, colors=[_rgba(RECEIVER_RGB)], radii=0.3),
+            static=True,
+        )
     if truth.buildings is not None:
         rec.log(
             "/world/buildings",

@@ -8,6 +8,7 @@ REFERENCE_RGB = (30, 30, 30)
 REFERENCE_VIEWER_RGB = (235, 235, 235)
 """The reference on the viewer's dark background (the figures draw it dark on white)."""
 BUILDING_RGB = (150, 150, 160)
+RECEIVER_RGB = (230, 160, 40)  # the receiver positions of the line of sight
 
 _METHOD_RGB = {
     "vo": (228, 26, 28),
