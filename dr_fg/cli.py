@@ -87,8 +87,27 @@ def info(
         ("can vs doppler", _units_text(units)),
         ("can time offset", _timing_text(timing, loaded.can)),
         ("c/n0 vs elevation", _cn0_text(gnss)),
+        ("receiver fixes", _fixes_text(gnss.rx)),
     ):
         typer.echo(f"{key:<{width}}  {value}")
+
+
+SCATTERED_FIXES_SHARE = 0.1
+"""``dr-fg info`` suggests the dead-reckoned receiver track when more than this share of the fixes lie
+off their running median (the robust track's outliers; 58 % on the simulated demo drive)."""
+
+
+def _fixes_text(rx) -> str:
+    """How many single-point fixes the robust track for the line of sight turned away as outliers."""
+    if rx.fix_ecef_m is None:
+        return "static: the observation header's APPROX POSITION"
+    n_fix, n_off = len(rx.source) - rx.n_held, rx.n_rejected
+    share = 100 * n_off / max(n_fix, 1)
+    text = f"{n_fix} epochs with a fix, {n_off} ({share:.0f} %) more than 30 m off their 10 s median"
+    if n_off > SCATTERED_FIXES_SHARE * n_fix:
+        text += ' (NLOS pseudoranges: receiver_track = "dead-reckoning" takes the line of sight from the '
+        text += "dead reckoning instead)"
+    return text
 
 
 def _cn0_text(gnss) -> str:

@@ -74,6 +74,8 @@ def test_info_stops_on_a_negated_yaw_rate(tmp_path):
     # in open sky every simulated signal is direct: none lies 6 dB below the direct signals' C/N0
     cn0_line = next(line for line in res.stdout.splitlines() if line.startswith("c/n0 vs elevation"))
     assert " 0 of " in cn0_line and "signals (0 %) more than 6 dB below" in cn0_line, cn0_line
+    fix_line = next(line for line in res.stdout.splitlines() if line.startswith("receiver fixes"))
+    assert fix_line.endswith("epochs with a fix, 0 (0 %) more than 30 m off their 10 s median"), fix_line
     lines = (path / "can.csv").read_text().splitlines()
     flipped = [lines[0]] + [",".join([*r.split(",")[:2], repr(-float(r.split(",")[2]))]) for r in lines[1:]]
     (path / "can.csv").write_text("\n".join(flipped) + "\n")
@@ -81,6 +83,24 @@ def test_info_stops_on_a_negated_yaw_rate(tmp_path):
     assert res.returncode == 1
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "can.csv: yaw_rate_radps turns the opposite way" in err[0], res.stderr
+
+
+def test_info_counts_the_scattered_fixes_of_a_canyon(tmp_path):
+    """The simulated canyon's NLOS pseudoranges put many fixes far off their running median: info counts
+    them against the robust track's own count and suggests the dead-reckoned receiver track."""
+    from dr_fg.io import load_drive
+    from dr_fg.products import receiver_positions
+    from dr_fg.sim import simulate
+
+    path = simulate("shinjuku", tmp_path / "c", seed=3, length_m=250.0, camera=False)
+    res = dr_fg("info", str(path), tmp_path=tmp_path)
+    assert res.returncode == 0, res.stderr
+    drive = load_drive(path)
+    rx = receiver_positions(drive.gnss, drive.ephemerides)
+    n_fix = drive.gnss.n_epochs - rx.n_held
+    line = " ".join(next(x for x in res.stdout.splitlines() if x.startswith("receiver fixes")).split())
+    assert f"{n_fix} epochs with a fix, {rx.n_rejected} (" in line and rx.n_rejected > 0.1 * n_fix
+    assert 'receiver_track = "dead-reckoning"' in line
 
 
 @pytest.mark.parametrize(
