@@ -99,11 +99,16 @@ off their running median (the robust track's outliers; 58 % on the simulated dem
 
 def _fixes_text(rx) -> str:
     """How many single-point fixes the robust track for the line of sight turned away as outliers."""
+    from dr_fg.products import TRACK_MAX_DEVIATION_M, TRACK_WINDOW_S
+
     if rx.fix_ecef_m is None:
         return "static: the observation header's APPROX POSITION"
     n_fix, n_off = len(rx.source) - rx.n_held, rx.n_rejected
     share = 100 * n_off / max(n_fix, 1)
-    text = f"{n_fix} epochs with a fix, {n_off} ({share:.0f} %) more than 30 m off their 10 s median"
+    text = (
+        f"{n_fix} epochs with a fix, {n_off} ({share:.0f} %) more than {TRACK_MAX_DEVIATION_M:g} m off "
+        f"their {TRACK_WINDOW_S:g} s median"
+    )
     if n_off > SCATTERED_FIXES_SHARE * n_fix:
         text += ' (NLOS pseudoranges: receiver_track = "dead-reckoning" takes the line of sight from the '
         text += "dead reckoning instead)"

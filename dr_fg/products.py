@@ -55,8 +55,18 @@ class ReceiverPositions:
         return ecef_to_enu(self.pos_ecef_m[first], origin)
 
 
+TRACK_WINDOW_S = 10.0
+"""Span of the running median of the single-point fixes (:func:`receiver_positions`), s."""
+TRACK_MAX_DEVIATION_M = 30.0
+"""Fixes farther than this from the running median are rejected as outliers, m."""
+
+
 def receiver_positions(
-    obs: GnssObservations, eph: Ephemerides, *, window_s: float = 10.0, max_deviation_m: float = 30.0
+    obs: GnssObservations,
+    eph: Ephemerides,
+    *,
+    window_s: float = TRACK_WINDOW_S,
+    max_deviation_m: float = TRACK_MAX_DEVIATION_M,
 ) -> ReceiverPositions:
     """Positions for the line of sight: the static header position, else a robust track through the
     per-epoch single-point fixes.

@@ -68,8 +68,8 @@ def dead_reckoned_positions(
     Parameters
     ----------
     rx : receiver positions whose ``fix_ecef_m`` holds the single-point fixes (E, 3), ECEF m.
-    t_gps_s : (E,) GNSS epoch times, s (the trajectory's time base), increasing; outside the
-        trajectory's span its end poses are held.
+    t_gps_s : (E,) GNSS epoch times, s (the trajectory's time base), increasing; the trajectory is
+        interpolated there (:meth:`Trajectory.interpolate`), its end poses held outside its span.
     trajectory : the body's dead-reckoned poses in the drive's ENU frame (positions m).
     origin : the ENU frame's origin.
     lever_arm_body_m : (3,) antenna position in the body frame, m.
@@ -90,28 +90,28 @@ def dead_reckoned_positions(
         raise DataError("a dead-reckoned receiver track needs single-point fixes, and there are none")
     if rx.fix_ecef_m.shape != (t.size, 3):
         raise DataError(f"{rx.fix_ecef_m.shape[0]} fixes for {t.size} GNSS epochs")
-    nearest = np.clip(np.searchsorted(trajectory.t_s, t), 0, len(trajectory.t_s) - 1)
-    body = np.column_stack([np.interp(t, trajectory.t_s, trajectory.p_enu_m[:, k]) for k in range(3)])
-    antenna = body + trajectory.R_enu_body[nearest] @ np.asarray(lever_arm_body_m, dtype=float)
+    pose = trajectory.interpolate(np.clip(t, trajectory.t_s[0], trajectory.t_s[-1]))
+    antenna = pose.p_enu_m + pose.R_enu_body @ np.asarray(lever_arm_body_m, dtype=float)
     valid = np.isfinite(rx.fix_ecef_m).all(axis=1)
     tf = t[valid]
     d = ecef_to_enu(rx.fix_ecef_m[valid], origin) - antenna[valid]
     grid = np.arange(tf[0], tf[-1] + window_s / 8.0, window_s / 8.0)
     used = np.ones(tf.size, dtype=bool)
     for _ in range(max_iterations):
-        at_fixes = _offset_at(tf, grid, _windowed_median(tf, d, used, grid, window_s / 2.0))
-        r = np.linalg.norm(d - at_fixes, axis=1)
+        grid_offset = _windowed_median(tf, d, used, grid, window_s / 2.0)
+        r = np.linalg.norm(d - _offset_at(tf, grid, grid_offset), axis=1)
         now = r <= max(max_deviation_m, float(np.median(r)))
         if np.array_equal(now, used):
             break
         used = now
-    grid_offset = _windowed_median(tf, d, used, grid, window_s / 2.0)
+    else:  # not settled: the offset of the last set of fixes
+        grid_offset = _windowed_median(tf, d, used, grid, window_s / 2.0)
+        r = np.linalg.norm(d - _offset_at(tf, grid, grid_offset), axis=1)
     offset = _offset_at(t, grid, grid_offset)
-    r = np.linalg.norm(d[used] - _offset_at(tf, grid, grid_offset)[used], axis=1)
     positions = ReceiverPositions(
         enu_to_ecef(antenna + offset, origin), np.full(t.size, SOURCE_DEAD_RECKONED), rx.fix_ecef_m
     )
-    return positions, TrackOffset(offset, int(valid.sum()), int(used.sum()), float(np.median(r)))
+    return positions, TrackOffset(offset, int(valid.sum()), int(used.sum()), float(np.median(r[used])))
 
 
 def _windowed_median(tf, d, used, grid, half_s) -> np.ndarray:

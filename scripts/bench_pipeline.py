@@ -29,8 +29,9 @@ def main() -> None:
     parser.add_argument("--methods", default="vo,vo+gps,imu+gps-tc,vo+gps-tc")
     parser.add_argument("--config", type=Path, default=None, help="run settings (TOML), as dr-fg run takes")
     args = parser.parse_args()
-    try:
-        values = config_values(args.config)
+    methods = tuple(m for m in args.methods.split(",") if m)
+    try:  # a bad file or setting is one line, as dr-fg run gives it
+        config = RunConfig.build(**{**config_values(args.config), "methods": methods})
     except DrFgError as err:
         raise SystemExit(f"error: {err}") from None
     drive_path = args.drive or demo_drive()
@@ -43,9 +44,8 @@ def main() -> None:
             drive.camera.image(i)
     decode_s = time.perf_counter() - t0
 
-    methods = tuple(m for m in args.methods.split(",") if m)
     with tempfile.TemporaryDirectory() as out:
-        output = Pipeline(drive_path, RunConfig.build(**{**values, "methods": methods})).run(out)
+        output = Pipeline(drive_path, config).run(out)
     t = output.timings_s
     print(f"drive {drive.name}: {duration_s:.1f} s, {len(drive.camera) if drive.camera else 0} frames")
     print(f"baseline: decoding every frame {decode_s:.2f} s (real-time factor {duration_s / decode_s:.1f})")

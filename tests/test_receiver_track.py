@@ -70,12 +70,14 @@ def test_the_track_is_moved_onto_the_fixes_among_gross_outliers():
 
 def test_exact_fixes_give_the_antenna_through_its_lever_arm_and_a_shift_is_undone():
     """Independent formula: with exact fixes the track is body + R_enu_body lever at every epoch, GNSS
-    epochs between the poses included; shifting the dead-reckoned trajectory changes only the offset."""
+    epochs between the poses included (positions and the level body's yaw linear between poses), and
+    before the first pose the first is held; shifting the dead-reckoned trajectory changes only the
+    offset."""
     traj, antenna = arc()
-    t = traj.t_s[::3] + 0.01  # epochs between poses: positions interpolated, attitude the next pose's
+    t = np.concatenate([[traj.t_s[0] - 0.5], traj.t_s[::3] + 0.01])  # one epoch before the poses
     body = np.column_stack([np.interp(t, traj.t_s, traj.p_enu_m[:, k]) for k in range(3)])
-    R_next = traj.R_enu_body[np.searchsorted(traj.t_s, t)]
-    expected = body + np.einsum("nij,j->ni", R_next, LEVER)
+    yaw = np.interp(t, traj.t_s, np.linspace(0.3, 0.3 + np.pi / 2, len(traj.t_s)))
+    expected = body + np.einsum("nij,j->ni", rot_zyx(yaw, np.zeros(t.size), np.zeros(t.size)), LEVER)
     rx = fixes_rx(expected, expected)
     a, off_a = dead_reckoned_positions(rx, t, traj, ORIGIN, LEVER)
     np.testing.assert_allclose(ecef_to_enu(a.pos_ecef_m, ORIGIN), expected, atol=1e-6)
