@@ -7,6 +7,7 @@ status 1; anything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import functools
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -456,10 +457,20 @@ def _receiver_track_notes(metrics: dict) -> list[str]:
         return []
     if r["source"] != "dead-reckoning":
         return [f"note: the receiver track through the fixes stands: {r['reason']} (receiver_track)"]
+    shift = r["pseudorange_shift"]
+    if "reason" in shift:
+        by_pseudoranges = f", not shifted by the pseudoranges: {shift['reason']}"
+    else:
+        size = math.hypot(*shift["shift_enu_m"])
+        by_pseudoranges = (
+            f", then shifted {size:.1f} m by the pseudoranges ({shift['n_inliers']} of "
+            f"{shift['n_pseudoranges']} consistent with it)"
+        )
     return [
         f"note: the line of sight is computed on a first imu+gps-tc pass, moved onto {r['n_fixes_used']} "
-        f"of {r['n_fixes']} single-point fixes: {r['change_median_m']:.1f} m from the fixes' track at the "
-        f"median, {r['change_max_m']:.0f} m at most (receiver_track; metrics.json receiver_track)"
+        f"of {r['n_fixes']} single-point fixes{by_pseudoranges}: {r['change_median_m']:.1f} m from the "
+        f"fixes' track at the median, {r['change_max_m']:.0f} m at most (receiver_track; metrics.json "
+        "receiver_track)"
     ]
 
 

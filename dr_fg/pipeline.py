@@ -27,7 +27,7 @@ from dr_fg.graph import methods as joint
 from dr_fg.graph.config import JointConfig
 from dr_fg.io.containers import CanLog, Drive, time_in_gaps
 from dr_fg.products import GnssProducts, gnss_products
-from dr_fg.receiver_track import dead_reckoned_positions
+from dr_fg.receiver_track import dead_reckoned_positions, pseudorange_shift
 from dr_fg.staged import methods as staged
 from dr_fg.staged.calibration import GyroBiasConfig, WheelScaleConfig, fit_gyro_bias, fit_wheel_scale
 from dr_fg.staged.correction import CorrectionConfig, HeadingFixes, removed_crab_rad
@@ -529,30 +529,55 @@ CAMERA_METHODS = ("vo", "vo+gps", "vo+gps-tc")
 
 def dead_reckoned_products(drive: Drive, gnss: GnssProducts, config: RunConfig) -> tuple[GnssProducts, dict]:
     """The GNSS products computed again on a receiver track from a first ``imu+gps-tc`` pass
-    (:mod:`dr_fg.receiver_track`), and what it did, JSON-ready. A drive whose first pass finds no
-    heading, or whose receiver is static, keeps ``gnss``; the dict says why."""
+    (:mod:`dr_fg.receiver_track`: moved onto the fixes, then shifted by the pseudoranges), and what it
+    did, JSON-ready. A drive whose first pass finds no heading, or whose receiver is static, keeps
+    ``gnss``; the dict says why."""
     if gnss.rx.fix_ecef_m is None:
         return gnss, {"source": "fixes", "reason": "a static receiver (the file's APPROX POSITION)"}
     try:
         first = _method_imu_gps_tc(RunContext(drive, config, gnss)).trajectory
     except EstimationError as err:
         return gnss, {"source": "fixes", "reason": f"the first imu+gps-tc pass failed: {err}"}
-    rx, offset = dead_reckoned_positions(
+    on_fixes, offset = dead_reckoned_positions(
         gnss.rx, gnss.t_gps_s, first, drive.origin, drive.antenna_lever_arm_m
     )
-    moved = gnss_products(drive.gnss, drive.ephemerides, drive.origin, velocity_config=config.velocity, rx=rx)
-    before = np.linalg.norm(gnss.rx.pos_ecef_m - rx.pos_ecef_m, axis=1)
-    median = np.median(offset.offset_enu_m, axis=0)
-    return moved, {
+    report = {
         "source": "dead-reckoning",
-        "offset_enu_m": [float(v) for v in median],
-        "offset_spread_m": float(np.linalg.norm(offset.offset_enu_m - median, axis=1).max()),
+        "offset_enu_m": _median_list(offset.offset_enu_m),
+        "offset_spread_m": _spread(offset.offset_enu_m),
         "n_fixes": offset.n_fixes,
         "n_fixes_used": offset.n_used,
         "fix_distance_median_m": offset.median_distance_m,
-        "change_median_m": float(np.median(before)),
-        "change_max_m": float(before.max()),
     }
+    try:
+        rx, shift = pseudorange_shift(on_fixes, drive.gnss, drive.ephemerides, drive.origin)
+    except DataError as err:
+        rx = on_fixes
+        report["pseudorange_shift"] = {"reason": str(err)}
+    else:
+        report["pseudorange_shift"] = {
+            "shift_enu_m": _median_list(shift.shift_enu_m),
+            "shift_spread_m": _spread(shift.shift_enu_m),
+            "n_pseudoranges": shift.n_pseudoranges,
+            "n_inliers": shift.n_inliers,
+            "n_windows": shift.n_windows,
+            "n_windows_solved": shift.n_windows_solved,
+        }
+    moved = gnss_products(drive.gnss, drive.ephemerides, drive.origin, velocity_config=config.velocity, rx=rx)
+    before = np.linalg.norm(gnss.rx.pos_ecef_m - rx.pos_ecef_m, axis=1)
+    report["change_median_m"] = float(np.median(before))
+    report["change_max_m"] = float(before.max())
+    return moved, report
+
+
+def _median_list(v: np.ndarray) -> list[float]:
+    """The per-axis median of (N, 3) vectors, as a list."""
+    return [float(c) for c in np.median(v, axis=0)]
+
+
+def _spread(v: np.ndarray) -> float:
+    """How far (N, 3) vectors stray from their per-axis median at most, m."""
+    return float(np.linalg.norm(v - np.median(v, axis=0), axis=1).max())
 
 
 def resolve_methods(requested: tuple[str, ...], drive: Drive) -> tuple[tuple[str, ...], dict[str, str]]:

@@ -20,14 +20,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dr_fg.constants import C_MPS
 from dr_fg.errors import DataError
-from dr_fg.frames import ecef_to_enu, enu_to_ecef
-from dr_fg.io.containers import Origin
+from dr_fg.frames import R_ecef_enu, ecef_to_enu, enu_to_ecef
+from dr_fg.gnss.ephemeris import satellite_states_at_reception
+from dr_fg.gnss.geometry import elevation_azimuth
+from dr_fg.io.containers import Ephemerides, GnssObservations, Origin
 from dr_fg.products import ReceiverPositions
 from dr_fg.trajectory import Trajectory
 
 SOURCE_DEAD_RECKONED = 4
 """``ReceiverPositions.source`` of a dead-reckoned track."""
+
+_CLOCK_ITERATIONS = 5
+_MAX_CONDITION = 1e8
+_CONVERGED_STEP_M = 1e-3
 
 
 @dataclass(frozen=True)
@@ -130,3 +137,170 @@ def _offset_at(t, grid, grid_offset) -> np.ndarray:
     that have one (at least one has: the used fixes are never fewer than half)."""
     has = np.isfinite(grid_offset[:, 0])
     return np.column_stack([np.interp(t, grid[has], grid_offset[has, k]) for k in range(3)])
+
+
+@dataclass(frozen=True)
+class PseudorangeShift:
+    """How the pseudoranges moved a track.
+
+    Attributes
+    ----------
+    shift_enu_m : (E, 3) the shift added to the track at each GNSS epoch, ENU m.
+    n_pseudoranges : pseudoranges above the mask, with C/N0, at epochs with at least two of them (with a
+        clock per epoch a lone pseudorange says nothing about the position).
+    n_inliers : those within ``robust_k`` sigma of the shifted track and their epoch's clock.
+    n_windows, n_windows_solved : distinct windows, and those with a geometry to solve (the others take
+        their shift from their neighbours).
+    """
+
+    shift_enu_m: np.ndarray
+    n_pseudoranges: int
+    n_inliers: int
+    n_windows: int
+    n_windows_solved: int
+
+
+def pseudorange_shift(
+    positions: ReceiverPositions,
+    obs: GnssObservations,
+    eph: Ephemerides,
+    origin: Origin,
+    *,
+    window_s: float = 600.0,
+    elevation_mask_deg: float = 10.0,
+    sigma_floor_m: float = 1.0,
+    cn0_coeff_m2hz: float = 1.0e5,
+    robust_k: float = 2.0,
+    max_iterations: int = 20,
+) -> tuple[ReceiverPositions, PseudorangeShift]:
+    """``positions`` shifted by the offset, per window, that best explains the pseudoranges.
+
+    The fixes' median leaves a track as far off as the fixes' common NLOS bias: where one street keeps
+    the same reflections for minutes, tens of metres. The pseudoranges themselves say more: over a
+    window of a track whose shape is right, one 3-vector and a clock per epoch explain every direct
+    pseudorange to metres, and an NLOS pseudorange is only ever longer. Model, per epoch k and
+    satellite i: ``P_ki = |s_ki - (x_k + o)| + b_k - c dts_ki``, solved for ``o`` by Gauss-Newton
+    with robust weights (Cauchy, then Geman-McClure, scale ``robust_k`` sigma); each epoch's clock
+    ``b_k`` by the same weights, started from the lower quartile of its residuals because a reflection
+    only lengthens a range.
+
+    Parameters
+    ----------
+    positions : the track (ECEF m) to shift, at the epochs of ``obs``.
+    obs, eph : the observations (pseudoranges, C/N0) and broadcast ephemerides.
+    origin : the drive's ENU origin (for the shift's report in ENU).
+    window_s : span of epochs each shift is solved over, s; grid every ``window_s / 8``, interpolated.
+    elevation_mask_deg : satellites below are not used.
+    sigma_floor_m, cn0_coeff_m2hz : pseudorange sigma ``sqrt(floor^2 + coeff 10^(-C/N0 / 10))``, m
+        (2 m at 45 dB-Hz, 10 m at 30 dB-Hz).
+    robust_k : scale of the robust weights, in sigmas.
+    max_iterations : Gauss-Newton iterations per window (it stops below 1 mm).
+
+    Returns
+    -------
+    (ReceiverPositions shifted, with the source and fixes of ``positions``; PseudorangeShift).
+
+    Raises DataError when no window has a geometry to solve.
+    """
+    x = positions.pos_ecef_m
+    if x.shape != (obs.n_epochs, 3) or not np.isfinite(x).all():
+        raise DataError(f"a pseudorange shift needs a finite track at all {obs.n_epochs} epochs")
+    sat = satellite_states_at_reception(obs, eph, x)
+    el, _ = elevation_azimuth(x[:, None, :], sat.pos_ecef_m)
+    used = sat.valid & np.isfinite(obs.pseudorange_m) & np.isfinite(obs.cn0_dbhz)
+    used &= el >= np.radians(elevation_mask_deg)
+    used &= (used.sum(axis=1) >= 2)[:, None]
+    sigma = np.sqrt(sigma_floor_m**2 + cn0_coeff_m2hz * 10.0 ** (-np.where(used, obs.cn0_dbhz, 0.0) / 10.0))
+    corrected = np.where(used, obs.pseudorange_m + C_MPS * sat.clock_bias_s, 0.0)
+    geometry = _PseudorangeGeometry(sat.pos_ecef_m, corrected, sigma * robust_k, used)
+    t = obs.t_gps_s
+    grid = np.arange(t[0], t[-1] + window_s / 8.0, window_s / 8.0)
+    lo = np.searchsorted(t, grid - window_s / 2.0, "left")
+    hi = np.searchsorted(t, grid + window_s / 2.0, "right")
+    solved: dict[tuple[int, int], np.ndarray | None] = {}  # a drive shorter than the window: one solve
+    for a, b in zip(lo, hi, strict=True):
+        if (a, b) not in solved:
+            solved[(a, b)] = geometry.solve(x, slice(a, b), max_iterations)
+    nan = np.full(3, np.nan)
+    grid_shift = np.array([nan if solved[key] is None else solved[key] for key in zip(lo, hi, strict=True)])
+    if not np.isfinite(grid_shift[:, 0]).any():
+        raise DataError("no window of the drive has a pseudorange geometry to shift the track by")
+    shift = _offset_at(t, grid, grid_shift)
+    moved = x + shift
+    n_in = int(geometry.inliers(moved, slice(0, t.size)).sum())
+    report = PseudorangeShift(
+        shift @ R_ecef_enu(origin.lat_deg, origin.lon_deg),
+        int(used.sum()),
+        n_in,
+        len(solved),
+        sum(s is not None for s in solved.values()),
+    )
+    return ReceiverPositions(moved, positions.source, positions.fix_ecef_m), report
+
+
+@dataclass(frozen=True)
+class _PseudorangeGeometry:
+    """The pseudoranges of a drive on its (E, S) grid, for the shift of a track over windows of it.
+
+    ``corrected_m`` is the pseudorange plus the satellite clock (``P + c dts``), ``scale_m`` the robust
+    scale per measurement, 0 where ``used`` is False."""
+
+    sat_ecef_m: np.ndarray
+    corrected_m: np.ndarray
+    scale_m: np.ndarray
+    used: np.ndarray
+
+    def residuals(self, x: np.ndarray, ep: slice, power: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(residual m, unit line of sight, weight) at the epochs ``ep`` of the track ``x``: the residual
+        after each epoch's clock, the clock from the lower quartile refined by the same weights."""
+        d = self.sat_ecef_m[ep] - x[ep, None, :]
+        rho = np.linalg.norm(d, axis=-1)
+        used, scale = self.used[ep], self.scale_m[ep]
+        r = np.where(used, self.corrected_m[ep] - rho, np.nan)
+        clock = np.zeros(r.shape[0])
+        some = used.any(axis=1)
+        clock[some] = np.nanpercentile(r[some], 25.0, axis=1)
+        for _ in range(_CLOCK_ITERATIONS):
+            w = _robust_weights(r - clock[:, None], used, scale, power)
+            clock[some] = (w * np.nan_to_num(r)).sum(axis=1)[some] / w.sum(axis=1)[some]
+        res = np.where(used, r - clock[:, None], 0.0)
+        los = np.where(used[..., None], d / rho[..., None], 0.0)
+        return res, los, _robust_weights(res, used, scale, power)
+
+    def solve(self, x: np.ndarray, ep: slice, max_iterations: int) -> np.ndarray | None:
+        """The shift (3,) ECEF m of ``x`` over the epochs ``ep``, or None where the epochs' lines of
+        sight (after each epoch's mean is taken off: its clock) leave the shift singular. Cauchy
+        first, then Geman-McClure from there: the Cauchy minimum is found from tens of metres off, but
+        its tail still lets the reflections pull (decimetres at a third of them reflected)."""
+        shift = np.zeros(3)
+        for power in (_CAUCHY, _GEMAN_MCCLURE):
+            for _ in range(max_iterations):
+                res, los, w = self.residuals(x + shift, ep, power)
+                wsum = w.sum(axis=1, keepdims=True)
+                mean_los = np.einsum("es,esi->ei", w, los) / np.where(wsum > 0, wsum, 1.0)
+                c = np.where(w[..., None] > 0, los - mean_los[:, None, :], 0.0)
+                N = np.einsum("esi,es,esj->ij", c, w, c)
+                if not np.linalg.cond(N) < _MAX_CONDITION:
+                    return None
+                # the range shortens by los . step, so the residual grows by it: solve res + c . step = 0
+                step = -np.linalg.solve(N, np.einsum("esi,es,es->i", c, w, res))
+                shift += step
+                if np.linalg.norm(step) < _CONVERGED_STEP_M:
+                    break
+        return shift
+
+    def inliers(self, x: np.ndarray, ep: slice) -> np.ndarray:
+        """(E, S) the used pseudoranges within the robust scale of the track ``x`` and their clocks."""
+        res, _, _ = self.residuals(x, ep, _GEMAN_MCCLURE)
+        return self.used[ep] & (np.abs(res) <= self.scale_m[ep])
+
+
+_CAUCHY, _GEMAN_MCCLURE = 1, 2
+
+
+def _robust_weights(res, used, scale, power: int) -> np.ndarray:
+    """IRLS weights over sigma^2 ``1 / (1 + (res / scale)^2)^power``: Cauchy (1) or Geman-McClure (2);
+    0 where unused."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = 1.0 / ((1.0 + (res / scale) ** 2) ** power * scale**2)
+    return np.where(used, w, 0.0)

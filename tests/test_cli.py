@@ -335,12 +335,19 @@ def test_the_table_counts_the_signals_the_c_n0_template_left_out(capsys):
 
 def test_the_table_notes_the_dead_reckoned_receiver_track(capsys):
     """The demo drive's figures with receiver_track = "dead-reckoning", and a first pass that failed."""
-    track = {"source": "dead-reckoning", "n_fixes": 1364, "n_fixes_used": 682, "change_median_m": 31.44}
-    _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": track | {"change_max_m": 201.1}})
+    shift = {"shift_enu_m": [4.017, -0.901, -1.919], "n_pseudoranges": 6474, "n_inliers": 5066}
+    track = {"source": "dead-reckoning", "n_fixes": 1364, "n_fixes_used": 682, "change_median_m": 33.26}
+    track |= {"change_max_m": 200.46, "pseudorange_shift": shift}
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": track})
     out = " ".join(capsys.readouterr().out.split())
     assert (
-        "moved onto 682 of 1364 single-point fixes: 31.4 m from the fixes' track at the median, 201 m" in out
+        "moved onto 682 of 1364 single-point fixes, then shifted 4.5 m by the pseudoranges (5066 of 6474 "
+        "consistent with it): 33.3 m from the fixes' track at the median, 200 m at most" in out
     )
+    no_shift = track | {"pseudorange_shift": {"reason": "no window of the drive has a pseudorange geometry"}}
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": no_shift})
+    out = " ".join(capsys.readouterr().out.split())
+    assert "fixes, not shifted by the pseudoranges: no window of the drive has a pseudorange geometry:" in out
     failed = {"source": "fixes", "reason": "the first imu+gps-tc pass failed: no accepted absolute heading"}
     _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": failed})
     out = " ".join(capsys.readouterr().out.split())

@@ -7,14 +7,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from dr_fg.constants import C_MPS
 from dr_fg.errors import DataError
 from dr_fg.frames import ecef_to_enu, enu_to_ecef, rot_zyx
+from dr_fg.gnss.ephemeris import satellite_states_at_reception
+from dr_fg.gnss.geometry import elevation_azimuth
 from dr_fg.io import load_drive
 from dr_fg.io.containers import Origin
 from dr_fg.io.results_reader import read_results
 from dr_fg.pipeline import Pipeline, RunConfig, dead_reckoned_products
 from dr_fg.products import ReceiverPositions, gnss_products
-from dr_fg.receiver_track import SOURCE_DEAD_RECKONED, dead_reckoned_positions
+from dr_fg.receiver_track import SOURCE_DEAD_RECKONED, dead_reckoned_positions, pseudorange_shift
 from dr_fg.sim import simulate
 from dr_fg.trajectory import Trajectory
 
@@ -147,6 +150,9 @@ def test_a_run_on_the_dead_reckoned_track_sees_the_receiver_where_it_is(canyon):
     assert np.median(new) < 0.5 * np.median(old) and np.percentile(new, 95) < 0.5 * np.percentile(old, 95)
     track = metrics["receiver_track"]
     assert track["source"] == "dead-reckoning" and 0 < track["n_fixes_used"] <= track["n_fixes"]
+    shift = track["pseudorange_shift"]
+    assert shift["n_windows"] == shift["n_windows_solved"] == 1
+    assert 0 < shift["n_inliers"] < shift["n_pseudoranges"]  # the canyon reflects some
     again = gnss_products(drive.gnss, drive.ephemerides, drive.origin, rx=ctx.gnss.rx)
     np.testing.assert_array_equal(again.los_enu, ctx.gnss.los_enu)
     assert not np.allclose(ctx.gnss.los_enu, base_ctx.gnss.los_enu, equal_nan=True)
@@ -175,7 +181,119 @@ def test_a_static_receiver_or_a_first_pass_without_headings_keeps_the_fixes(cany
     kept, why = dead_reckoned_products(drive, gnss, blind)
     assert kept is gnss and why["source"] == "fixes"
     assert why["reason"].startswith("the first imu+gps-tc pass failed: no accepted absolute heading")
+    one = drive.gnss.pseudorange_m.copy()
+    one[:, 1:] = np.nan  # the fixes of the full observations, then pseudoranges without a geometry
+    _, why = dead_reckoned_products(
+        replace(drive, gnss=replace(drive.gnss, pseudorange_m=one)), gnss, RunConfig()
+    )
+    assert why["source"] == "dead-reckoning" and why["pseudorange_shift"] == {
+        "reason": "no window of the drive has a pseudorange geometry to shift the track by"
+    }
     with pytest.raises(DataError, match="receiver positions of shape"):
         gnss_products(
             drive.gnss, drive.ephemerides, drive.origin, rx=replace(gnss.rx, pos_ecef_m=np.zeros((3, 3)))
+        )
+
+
+def _truth_ecef(drive):
+    """The simulated antenna at the GNSS epochs, ECEF m (the car stays level)."""
+    ref = drive.reference
+    truth = np.column_stack([np.interp(drive.gnss.t_gps_s, ref.t_s, ref.p_enu_m[:, k]) for k in range(3)])
+    truth[:, 2] += drive.antenna_lever_arm_m[2]
+    return enu_to_ecef(truth, drive.origin)
+
+
+def _pseudoranges(drive, x_ecef, nlos_fraction, seed, clock_m=None):
+    """Noise-free pseudoranges of the drive's tracked signals at the antenna ``x_ecef`` (independent
+    formula: range to the satellite states at reception + a clock per epoch - c dts), a random
+    ``nlos_fraction`` of them 50-300 m longer; the observations carrying them and that NLOS mask."""
+    rng = np.random.default_rng(seed)
+    n, tracked = drive.gnss.n_epochs, np.isfinite(drive.gnss.pseudorange_m)
+    clock = rng.uniform(-300.0, 300.0, n) if clock_m is None else clock_m
+    nlos = rng.random(tracked.shape) < nlos_fraction
+    excess = np.where(nlos, rng.uniform(50.0, 300.0, nlos.shape), 0.0)
+    obs = drive.gnss
+    for _ in range(3):  # the pseudorange sets the transmit time, so the satellite state: to a fixed point
+        sat = satellite_states_at_reception(obs, drive.ephemerides, x_ecef)
+        pr = np.linalg.norm(sat.pos_ecef_m - x_ecef[:, None, :], axis=-1) + clock[:, None]
+        pr += excess - C_MPS * sat.clock_bias_s
+        obs = replace(obs, pseudorange_m=np.where(tracked & sat.valid, pr, np.nan))
+    return obs, nlos & np.isfinite(obs.pseudorange_m)
+
+
+def _track(x_ecef, drive):
+    return ReceiverPositions(x_ecef, np.full(len(x_ecef), SOURCE_DEAD_RECKONED), x_ecef.copy())
+
+
+def test_the_pseudoranges_shift_a_track_onto_the_antenna_among_reflections(canyon):
+    """Exact pseudoranges at the simulated antenna, a third of them reflected (50-300 m longer), and a
+    track 28 m off: the shifted track lies on the antenna to 5 cm and the shift is the error; what is
+    counted as used is independently recounted, and the inliers are the direct signals."""
+    _, drive = canyon
+    x = _truth_ecef(drive)
+    obs, nlos = _pseudoranges(drive, x, 1.0 / 3.0, seed=8)
+    error_enu = np.array([12.0, -25.0, 4.0])
+    track = enu_to_ecef(ecef_to_enu(x, drive.origin) - error_enu, drive.origin)
+    rx, shift = pseudorange_shift(_track(track, drive), obs, drive.ephemerides, drive.origin)
+    assert np.linalg.norm(rx.pos_ecef_m - x, axis=1).max() < 0.05
+    np.testing.assert_allclose(shift.shift_enu_m, np.broadcast_to(error_enu, track.shape), atol=0.05)
+    assert rx.source is not None and np.all(rx.source == SOURCE_DEAD_RECKONED)
+    sat = satellite_states_at_reception(obs, drive.ephemerides, track)
+    el, _ = elevation_azimuth(track[:, None, :], sat.pos_ecef_m)
+    usable = np.isfinite(obs.pseudorange_m) & np.isfinite(obs.cn0_dbhz) & (el >= np.radians(10.0))
+    usable &= (usable.sum(axis=1) >= 2)[:, None]
+    assert shift.n_pseudoranges == usable.sum()
+    # the inliers are the direct signals, but for an epoch whose usable signals are all reflected: its
+    # clock takes one of them, and another within the scale of it counts
+    direct = (usable & ~nlos).sum()
+    assert abs(shift.n_inliers - direct) <= 0.03 * direct
+    assert shift.n_windows == shift.n_windows_solved == 1  # a drive shorter than the window
+
+
+def test_a_common_clock_changes_no_shift_and_an_exact_track_is_not_moved(canyon):
+    """Invariance: every epoch's receiver clock is absorbed (a clock of 0 or of 3e5 m gives the same
+    shift). Reduction: without reflections the track at the antenna stays where it is."""
+    _, drive = canyon
+    x = _truth_ecef(drive)
+    n = drive.gnss.n_epochs
+    track = _track(enu_to_ecef(ecef_to_enu(x, drive.origin) + [3.0, 1.0, -2.0], drive.origin), drive)
+    shifts = []
+    for clock in (np.zeros(n), np.full(n, 3e5)):
+        obs, _ = _pseudoranges(drive, x, 0.2, seed=9, clock_m=clock)
+        shifts.append(pseudorange_shift(track, obs, drive.ephemerides, drive.origin)[1].shift_enu_m)
+    # 3e5 m of clock moves the transmit time by 1 ms: the satellites by 4 m along their orbit
+    np.testing.assert_allclose(shifts[0], shifts[1], atol=0.02)
+    obs, _ = _pseudoranges(drive, x, 0.0, seed=10)
+    _, exact = pseudorange_shift(_track(x, drive), obs, drive.ephemerides, drive.origin)
+    np.testing.assert_allclose(exact.shift_enu_m, 0.0, atol=1e-3)
+
+
+def test_a_drifting_track_is_shifted_window_by_window(canyon):
+    """A track whose error grows by 6 m east over the drive: short windows follow it to within 1 m,
+    where one shift for the drive leaves 2.5 m or more at its ends."""
+    _, drive = canyon
+    x = _truth_ecef(drive)
+    obs, _ = _pseudoranges(drive, x, 0.2, seed=11)
+    t = drive.gnss.t_gps_s
+    drift = np.column_stack([6.0 * (t - t[0]) / (t[-1] - t[0]), np.zeros(t.size), np.zeros(t.size)])
+    track = _track(enu_to_ecef(ecef_to_enu(x, drive.origin) - drift, drive.origin), drive)
+    span = t[-1] - t[0]
+    windowed, _ = pseudorange_shift(track, obs, drive.ephemerides, drive.origin, window_s=span / 4.0)
+    single, _ = pseudorange_shift(track, obs, drive.ephemerides, drive.origin)
+    assert np.linalg.norm(windowed.pos_ecef_m - x, axis=1).max() < 1.0
+    assert np.linalg.norm(single.pos_ecef_m - x, axis=1).max() > 2.5
+
+
+def test_a_pseudorange_shift_needs_a_finite_track_and_a_geometry(canyon):
+    _, drive = canyon
+    x = _truth_ecef(drive)
+    holed = x.copy()
+    holed[5] = np.nan
+    with pytest.raises(DataError, match="needs a finite track at all"):
+        pseudorange_shift(_track(holed, drive), drive.gnss, drive.ephemerides, drive.origin)
+    one = drive.gnss.pseudorange_m.copy()
+    one[:, 1:] = np.nan  # a single satellite per epoch: every epoch's clock takes it all
+    with pytest.raises(DataError, match="no window of the drive has a pseudorange geometry"):
+        pseudorange_shift(
+            _track(x, drive), replace(drive.gnss, pseudorange_m=one), drive.ephemerides, drive.origin
         )
