@@ -259,7 +259,7 @@ class _PseudorangeGeometry:
         r = np.where(used, self.corrected_m[ep] - rho, np.nan)
         clock = np.zeros(r.shape[0])
         some = used.any(axis=1)
-        clock[some] = np.nanpercentile(r[some], 25.0, axis=1)
+        clock[some] = _lower_quartile(r[some])
         for _ in range(_CLOCK_ITERATIONS):
             w = _robust_weights(r - clock[:, None], used, scale, power)
             clock[some] = (w * np.nan_to_num(r)).sum(axis=1)[some] / w.sum(axis=1)[some]
@@ -296,6 +296,18 @@ class _PseudorangeGeometry:
 
 
 _CAUCHY, _GEMAN_MCCLURE = 1, 2
+
+
+def _lower_quartile(r: np.ndarray) -> np.ndarray:
+    """Per row of (N, S) the 25 % quantile of the finite values (linear between order statistics, as
+    ``numpy.nanpercentile``, which loops over rows in Python: 20x slower here); each row has one."""
+    n = np.isfinite(r).sum(axis=1)
+    ordered = np.sort(r, axis=1)  # NaN last
+    pos = 0.25 * (n - 1)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, n - 1)
+    rows = np.arange(r.shape[0])
+    return ordered[rows, lo] + (pos - lo) * (ordered[rows, hi] - ordered[rows, lo])
 
 
 def _robust_weights(res, used, scale, power: int) -> np.ndarray:

@@ -17,7 +17,12 @@ from dr_fg.io.containers import Origin
 from dr_fg.io.results_reader import read_results
 from dr_fg.pipeline import Pipeline, RunConfig, dead_reckoned_products
 from dr_fg.products import ReceiverPositions, gnss_products
-from dr_fg.receiver_track import SOURCE_DEAD_RECKONED, dead_reckoned_positions, pseudorange_shift
+from dr_fg.receiver_track import (
+    SOURCE_DEAD_RECKONED,
+    _lower_quartile,
+    dead_reckoned_positions,
+    pseudorange_shift,
+)
 from dr_fg.sim import simulate
 from dr_fg.trajectory import Trajectory
 
@@ -297,3 +302,11 @@ def test_a_pseudorange_shift_needs_a_finite_track_and_a_geometry(canyon):
         pseudorange_shift(
             _track(x, drive), replace(drive.gnss, pseudorange_m=one), drive.ephemerides, drive.origin
         )
+
+
+def test_the_clocks_start_from_the_lower_quartile_as_numpy_computes_it():
+    rng = np.random.default_rng(12)
+    r = rng.normal(0.0, 50.0, (500, 12))
+    r[rng.random(r.shape) < 0.6] = np.nan
+    r[:, 3] = 7.0  # every row holds one value at least
+    np.testing.assert_allclose(_lower_quartile(r), np.nanpercentile(r, 25.0, axis=1), rtol=0, atol=1e-12)
