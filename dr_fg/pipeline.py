@@ -76,8 +76,9 @@ class RunConfig(BaseModel):
         "fixes",
         description="Receiver positions for the line of sight: 'fixes', the robust track through the "
         "single-point fixes; 'dead-reckoning', a first imu+gps-tc pass moved onto the fixes by a robust "
-        "offset over 600 s windows (dr_fg.receiver_track), on which every GNSS product is computed again "
-        "before the methods run. Beyond the paper, off by default (README, Methods: the figures).",
+        "offset over 600 s windows, then shifted by the pseudoranges (dr_fg.receiver_track), on which "
+        "every GNSS product is computed again before the methods run. Beyond the paper, off by default "
+        "(README, Methods: the figures).",
     )
     velocity: DopplerVelocityConfig = DopplerVelocityConfig()
     wheel_scale: WheelScaleConfig = WheelScaleConfig()

@@ -9,9 +9,12 @@ and time-dependent bias of the Doppler models, twice the simulated noise of a st
 A dead-reckoned trajectory (wheel + gyro, corrected by the TC heading) keeps its shape to decimetres
 over hundreds of metres; only where it sits is unknown. Moved onto the fixes by a robust offset (the
 per-axis median of ``fix - track`` over the fixes of a 600 s window within ``max_deviation_m`` of it,
-found by iteration from the median of all), it puts the receiver within 8 m of the truth at the
-median on that drive. :func:`dead_reckoned_positions` builds it; ``RunConfig.receiver_track =
-"dead-reckoning"`` runs a first ``imu+gps-tc`` pass for it and computes every product again on it.
+found by iteration from the median of all; :func:`dead_reckoned_positions`), it puts the receiver
+within 8 m of the truth at the median on that drive, but no closer than the fixes' common NLOS bias.
+:func:`pseudorange_shift` then moves it by the offset that best explains the pseudoranges themselves
+(on that drive by 4.5 m: 8.0 -> 4.5 m off the truth at the median).
+``RunConfig.receiver_track = "dead-reckoning"`` runs a first ``imu+gps-tc`` pass for it and computes
+every product again on it.
 """
 
 from __future__ import annotations
