@@ -466,12 +466,22 @@ def _receiver_track_notes(metrics: dict) -> list[str]:
             f", then shifted {size:.1f} m by the pseudoranges ({shift['n_inliers']} of "
             f"{shift['n_pseudoranges']} consistent with it)"
         )
-    return [
+    notes = [
         f"note: the line of sight is computed on a first imu+gps-tc pass, moved onto {r['n_fixes_used']} "
         f"of {r['n_fixes']} single-point fixes{by_pseudoranges}: {r['change_median_m']:.1f} m from the "
         f"fixes' track at the median, {r['change_max_m']:.0f} m at most (receiver_track; metrics.json "
         "receiver_track)"
     ]
+    long = r.get("long_pseudoranges")  # only with exclude_long_pseudoranges
+    if long is not None and "reason" in long:
+        notes.append(f"note: no Doppler was left out by its pseudorange: {long['reason']}")
+    elif long is not None:
+        notes.append(
+            f"note: {long['n_dopplers_excluded']} of {long['n_dopplers']} Dopplers left out of the TC "
+            "heading and the joint graph, their pseudoranges too long for the track: likely reflected "
+            "(exclude_long_pseudoranges)"
+        )
+    return notes
 
 
 def _tc_cn0_notes(metrics: dict) -> list[str]:

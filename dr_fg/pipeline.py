@@ -80,6 +80,13 @@ class RunConfig(BaseModel):
         "every GNSS product is computed again before the methods run. Beyond the paper, off by default "
         "(README, Methods: the figures).",
     )
+    exclude_long_pseudoranges: bool = Field(
+        False,
+        description="With receiver_track = 'dead-reckoning': leave out of the TC heading and the joint "
+        "graph every Doppler whose pseudorange is more than 2 sigma longer than the shifted track and its "
+        "epoch's clock give (a reflection only lengthens a range), counted in metrics.json. The "
+        "conventional velocity keeps them (its own residual test). Beyond the paper, off by default.",
+    )
     velocity: DopplerVelocityConfig = DopplerVelocityConfig()
     wheel_scale: WheelScaleConfig = WheelScaleConfig()
     gyro_bias: GyroBiasConfig = GyroBiasConfig()
@@ -99,6 +106,11 @@ class RunConfig(BaseModel):
             raise ConfigError(f"run configuration: {faults}") from None
         if ALL in cfg.methods and cfg.methods != (ALL,):
             raise ConfigError(f"methods: '{ALL}' stands alone, got {', '.join(cfg.methods)}")
+        if cfg.exclude_long_pseudoranges and cfg.receiver_track != "dead-reckoning":
+            raise ConfigError(
+                'exclude_long_pseudoranges needs receiver_track = "dead-reckoning": the fixes\' track is '
+                "tens of metres off in a canyon, too far to tell a long pseudorange"
+            )
         unknown = [m for m in cfg.methods if m not in METHODS and m != ALL]
         if unknown:
             raise ConfigError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(METHODS)}")
@@ -553,7 +565,7 @@ def dead_reckoned_products(drive: Drive, gnss: GnssProducts, config: RunConfig) 
     try:
         rx, shift = pseudorange_shift(on_fixes, drive.gnss, drive.ephemerides, drive.origin)
     except DataError as err:
-        rx = on_fixes
+        rx, shift = on_fixes, None
         report["pseudorange_shift"] = {"reason": str(err)}
     else:
         report["pseudorange_shift"] = {
@@ -565,10 +577,23 @@ def dead_reckoned_products(drive: Drive, gnss: GnssProducts, config: RunConfig) 
             "n_windows_solved": shift.n_windows_solved,
         }
     moved = gnss_products(drive.gnss, drive.ephemerides, drive.origin, velocity_config=config.velocity, rx=rx)
+    if config.exclude_long_pseudoranges and shift is None:
+        report["long_pseudoranges"] = {"reason": "no pseudorange shift to judge them by"}
+    elif config.exclude_long_pseudoranges:
+        moved, report["long_pseudoranges"] = _without_long_pseudoranges(moved, shift.longer)
     before = np.linalg.norm(gnss.rx.pos_ecef_m - rx.pos_ecef_m, axis=1)
     report["change_median_m"] = float(np.median(before))
     report["change_max_m"] = float(before.max())
     return moved, report
+
+
+def _without_long_pseudoranges(gnss: GnssProducts, longer: np.ndarray) -> tuple[GnssProducts, dict]:
+    """``gnss`` with the Dopplers (``prr_mps``, which the TC heading and the joint graph read) of the
+    signals whose pseudoranges are ``longer`` removed, and how many, JSON-ready."""
+    measured = np.isfinite(gnss.prr_mps)
+    out = longer & measured
+    kept = replace(gnss, prr_mps=np.where(out, np.nan, gnss.prr_mps))
+    return kept, {"n_dopplers_excluded": int(out.sum()), "n_dopplers": int(measured.sum())}
 
 
 def _median_list(v: np.ndarray) -> list[float]:

@@ -152,6 +152,8 @@ class PseudorangeShift:
     n_pseudoranges : pseudoranges above the mask, with C/N0, at epochs with at least two of them (with a
         clock per epoch a lone pseudorange says nothing about the position).
     n_inliers : those within ``robust_k`` sigma of the shifted track and their epoch's clock.
+    longer : (E, S) the used pseudoranges more than ``robust_k`` sigma longer than the shifted track and
+        their epoch's clock give: likely reflected.
     n_windows, n_windows_solved : distinct windows, and those with a geometry to solve (the others take
         their shift from their neighbours).
     """
@@ -159,6 +161,7 @@ class PseudorangeShift:
     shift_enu_m: np.ndarray
     n_pseudoranges: int
     n_inliers: int
+    longer: np.ndarray
     n_windows: int
     n_windows_solved: int
 
@@ -230,11 +233,12 @@ def pseudorange_shift(
         raise DataError("no window of the drive has a pseudorange geometry to shift the track by")
     shift = _offset_at(t, grid, grid_shift)
     moved = x + shift
-    n_in = int(geometry.inliers(moved, slice(0, t.size)).sum())
+    res = geometry.scaled_residuals(moved)
     report = PseudorangeShift(
         shift @ R_ecef_enu(origin.lat_deg, origin.lon_deg),
         int(used.sum()),
-        n_in,
+        int((used & (np.abs(res) <= 1.0)).sum()),
+        used & (res > 1.0),
         len(solved),
         sum(s is not None for s in solved.values()),
     )
@@ -292,10 +296,11 @@ class _PseudorangeGeometry:
                     break
         return shift
 
-    def inliers(self, x: np.ndarray, ep: slice) -> np.ndarray:
-        """(E, S) the used pseudoranges within the robust scale of the track ``x`` and their clocks."""
-        res, _, _ = self.residuals(x, ep, _GEMAN_MCCLURE)
-        return self.used[ep] & (np.abs(res) <= self.scale_m[ep])
+    def scaled_residuals(self, x: np.ndarray) -> np.ndarray:
+        """(E, S) the residuals of the track ``x`` after each epoch's clock over the robust scale (0 where
+        unused)."""
+        res, _, _ = self.residuals(x, slice(0, x.shape[0]), _GEMAN_MCCLURE)
+        return np.where(self.used, res / np.where(self.used, self.scale_m, 1.0), 0.0)
 
 
 _CAUCHY, _GEMAN_MCCLURE = 1, 2

@@ -344,6 +344,14 @@ def test_the_table_notes_the_dead_reckoned_receiver_track(capsys):
         "moved onto 682 of 1364 single-point fixes, then shifted 4.5 m by the pseudoranges (5066 of 6474 "
         "consistent with it): 33.3 m from the fixes' track at the median, 200 m at most" in out
     )
+    long = {"long_pseudoranges": {"n_dopplers_excluded": 1560, "n_dopplers": 10751}}  # camera-less seed 1
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": track | long})
+    out = " ".join(capsys.readouterr().out.split())
+    assert "note: 1560 of 10751 Dopplers left out of the TC heading and the joint graph" in out
+    unjudged = {"long_pseudoranges": {"reason": "no pseudorange shift to judge them by"}}
+    _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": track | unjudged})
+    out = " ".join(capsys.readouterr().out.split())
+    assert "note: no Doppler was left out by its pseudorange: no pseudorange shift to judge them by" in out
     no_shift = track | {"pseudorange_shift": {"reason": "no window of the drive has a pseudorange geometry"}}
     _print_table({"drive": SCORED_DRIVE, "methods": {}, "receiver_track": no_shift})
     out = " ".join(capsys.readouterr().out.split())

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dr_fg.constants import C_MPS
-from dr_fg.errors import DataError
+from dr_fg.errors import ConfigError, DataError
 from dr_fg.frames import ecef_to_enu, enu_to_ecef, rot_zyx
 from dr_fg.gnss.ephemeris import satellite_states_at_reception
 from dr_fg.gnss.geometry import elevation_azimuth
@@ -24,6 +24,7 @@ from dr_fg.receiver_track import (
     pseudorange_shift,
 )
 from dr_fg.sim import simulate
+from dr_fg.sim.raytrace import PATH_NLOS
 from dr_fg.trajectory import Trajectory
 
 ORIGIN = Origin(lat_deg=35.69, lon_deg=139.70, height_m=40.0)
@@ -233,7 +234,8 @@ def _track(x_ecef, drive):
 def test_the_pseudoranges_shift_a_track_onto_the_antenna_among_reflections(canyon):
     """Exact pseudoranges at the simulated antenna, a third of them reflected (50-300 m longer), and a
     track 28 m off: the shifted track lies on the antenna to 5 cm and the shift is the error; what is
-    counted as used is independently recounted, and the inliers are the direct signals."""
+    counted as used is independently recounted, the inliers are the direct signals, and the signals it
+    finds too long the reflected ones."""
     _, drive = canyon
     x = _truth_ecef(drive)
     obs, nlos = _pseudoranges(drive, x, 1.0 / 3.0, seed=8)
@@ -252,6 +254,12 @@ def test_the_pseudoranges_shift_a_track_onto_the_antenna_among_reflections(canyo
     # clock takes one of them, and another within the scale of it counts
     direct = (usable & ~nlos).sum()
     assert abs(shift.n_inliers - direct) <= 0.03 * direct
+    # what it calls too long is reflected, every one; of the reflected ones on epochs with a direct one to
+    # take the clock from it finds 91 % (not all: the lower quartile can start an epoch's clock on a
+    # reflected one, and a weak signal's 2 sigma can exceed a 50 m excess)
+    findable = usable & nlos & (usable & ~nlos).any(axis=1)[:, None]
+    assert not (shift.longer & ~nlos).any()
+    assert (shift.longer & findable).sum() >= 0.85 * findable.sum()
     assert shift.n_windows == shift.n_windows_solved == 1  # a drive shorter than the window
 
 
@@ -310,3 +318,33 @@ def test_the_clocks_start_from_the_lower_quartile_as_numpy_computes_it():
     r[rng.random(r.shape) < 0.6] = np.nan
     r[:, 3] = 7.0  # every row holds one value at least
     np.testing.assert_allclose(_lower_quartile(r), np.nanpercentile(r, 25.0, axis=1), rtol=0, atol=1e-12)
+
+
+def test_long_pseudoranges_leave_their_dopplers_out_of_the_tc_heading(canyon):
+    """exclude_long_pseudoranges on a simulated canyon drive: the Dopplers removed are the signals the
+    pseudorange shift found too long, counted, and nearly all of them reflected in the simulation's
+    own truth; everything else, and the conventional velocity, is as without the option."""
+    path, drive = canyon
+    base = RunConfig.build(methods=("imu+gps-tc",), receiver_track="dead-reckoning")
+    cfg = base.model_copy(update={"exclude_long_pseudoranges": True})
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    kept, why = dead_reckoned_products(drive, gnss, base)
+    cut, why_cut = dead_reckoned_products(drive, gnss, cfg)
+    assert "long_pseudoranges" not in why
+    out = np.isfinite(kept.prr_mps) & np.isnan(cut.prr_mps)
+    np.testing.assert_array_equal(np.isnan(cut.prr_mps), np.isnan(kept.prr_mps) | out)
+    np.testing.assert_array_equal(cut.prr_mps[~out], kept.prr_mps[~out])
+    assert why_cut["long_pseudoranges"] == {
+        "n_dopplers_excluded": int(out.sum()),
+        "n_dopplers": int(np.isfinite(kept.prr_mps).sum()),
+    }
+    np.testing.assert_array_equal(cut.velocity.v_enu_mps, kept.velocity.v_enu_mps)
+    truth = np.load(path / "truth" / "gnss_truth.npz")
+    columns = [list(truth["prn"]).index(p) for p in drive.gnss.prn]
+    reflected = truth["path_class"][:, columns] == PATH_NLOS
+    assert out.sum() > 100 and (out & reflected).sum() >= 0.95 * out.sum()
+
+
+def test_long_pseudoranges_need_the_dead_reckoned_track():
+    with pytest.raises(ConfigError, match='exclude_long_pseudoranges needs receiver_track = "dead-rec'):
+        RunConfig.build(exclude_long_pseudoranges=True)
