@@ -592,7 +592,7 @@ def _without_long_pseudoranges(gnss: GnssProducts, longer: np.ndarray) -> tuple[
     signals whose pseudoranges are ``longer`` removed, and how many, JSON-ready."""
     measured = np.isfinite(gnss.prr_mps)
     out = longer & measured
-    kept = replace(gnss, prr_mps=np.where(out, np.nan, gnss.prr_mps))
+    kept = replace(gnss, prr_mps=np.where(out, np.nan, gnss.prr_mps), long_pseudorange=out)
     return kept, {"n_dopplers_excluded": int(out.sum()), "n_dopplers": int(measured.sum())}
 
 
@@ -767,6 +767,8 @@ def run_arrays(ctx: RunContext) -> dict[str, dict[str, np.ndarray]]:
         "rx_enu_m": ecef_to_enu(g.rx.pos_ecef_m, ctx.drive.origin),
         "rx_source": g.rx.source,
     }
+    if g.long_pseudorange is not None:
+        gnss["long_pseudorange"] = g.long_pseudorange
     out = {"gnss": gnss}
     if "tc" in ctx._cache:
         tc = ctx.tc()

@@ -113,6 +113,9 @@ class GnssProducts:
     sat_clock_drift_mps : (E, S) ``c * dts_dot``, m/s.
     los_dot_sat_vel_mps : (E, S) ``u . v_sat``, m/s.
     velocity : the conventional Doppler velocity fixes.
+    long_pseudorange : (E, S) the signals whose Dopplers were left out of ``prr_mps`` as their
+        pseudoranges are too long for the dead-reckoned receiver track (``exclude_long_pseudoranges``),
+        or None.
     """
 
     obs: GnssObservations
@@ -127,6 +130,7 @@ class GnssProducts:
     sat_clock_drift_mps: np.ndarray
     los_dot_sat_vel_mps: np.ndarray
     velocity: DopplerVelocity
+    long_pseudorange: np.ndarray | None = None
 
     @property
     def t_gps_s(self) -> np.ndarray:

@@ -345,6 +345,21 @@ def test_long_pseudoranges_leave_their_dopplers_out_of_the_tc_heading(canyon):
     assert out.sum() > 100 and (out & reflected).sum() >= 0.95 * out.sum()
 
 
+def test_the_results_folder_keeps_the_signals_left_out_by_their_pseudoranges(canyon, tmp_path):
+    path, drive = canyon
+    settings = {"receiver_track": "dead-reckoning", "exclude_long_pseudoranges": True}
+    cfg = RunConfig.build(methods=("imu+gps-tc",), **settings)
+    run = Pipeline(path, cfg).run(tmp_path)
+    kept = read_results(run.out_dir).gnss
+    counted = run.metrics["receiver_track"]["long_pseudoranges"]["n_dopplers_excluded"]
+    assert kept.long_pseudorange is not None and kept.long_pseudorange.sum() == counted > 0
+    fixes = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    products, _ = dead_reckoned_products(drive, fixes, cfg)
+    np.testing.assert_array_equal(kept.long_pseudorange, products.long_pseudorange)
+    default = Pipeline(path, RunConfig.build(methods=("imu+gps-tc",))).run(tmp_path / "default")
+    assert read_results(default.out_dir).gnss.long_pseudorange is None
+
+
 def test_long_pseudoranges_need_the_dead_reckoned_track():
     with pytest.raises(ConfigError, match='exclude_long_pseudoranges needs receiver_track = "dead-rec'):
         RunConfig.build(exclude_long_pseudoranges=True)

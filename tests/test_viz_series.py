@@ -54,7 +54,7 @@ def test_truth_is_matched_by_time_and_prn_and_unmatched_epochs_counted():
     np.testing.assert_array_equal(cls[1], [SAT_UNUSED, SAT_LOS, SAT_UNUSED])  # blocked: not a LOS/NLOS path
 
 
-def test_without_truth_the_tc_heading_s_verdict_counts_a_signal_its_c_n0_left_out_as_excluded():
+def test_without_truth_a_signal_the_tc_heading_its_c_n0_or_its_pseudorange_left_out_is_excluded():
     base = _gnss(np.array([10.0, 10.2]), np.array([5, 9, 30]), 3)
     used = np.array([[True, False, False], [True, True, False]])
     excluded = np.array([[False, True, False], [False, False, False]])
@@ -66,6 +66,9 @@ def test_without_truth_the_tc_heading_s_verdict_counts_a_signal_its_c_n0_left_ou
     np.testing.assert_array_equal(cls[1], [SAT_USED, SAT_USED, SAT_UNUSED])
     cls, _ = satellite_classes(replace(tc, tc_cn0_excluded=weak), None)
     np.testing.assert_array_equal(cls[0], [SAT_USED, SAT_EXCLUDED, SAT_EXCLUDED])
+    long = np.array([[False, False, False], [False, False, True]])  # left out by its pseudorange
+    cls, _ = satellite_classes(replace(tc, long_pseudorange=long), None)
+    np.testing.assert_array_equal(cls[1], [SAT_USED, SAT_USED, SAT_EXCLUDED])
 
 
 def test_building_wireframe_outlines_each_prism():

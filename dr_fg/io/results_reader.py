@@ -65,6 +65,7 @@ _GNSS_OPTIONAL_KEYS = {
     "joint_rejected": (("E", "S"), "b"),
     "rx_enu_m": (("E", 3), "f"),
     "rx_source": (("E",), "i"),
+    "long_pseudorange": (("E", "S"), "b"),
 }
 _VO_KEYS = {
     "frame_t_s": (("N",), "f"),
@@ -89,7 +90,8 @@ class GnssSeries:
     ``tc_cn0_excluded`` the signals it left out by their C/N0 (``[tc] nlos_cn0_deficit_db``);
     ``joint_rejected`` (or None) marks measurements a joint method down-weighted as NLOS.
     ``rx_enu_m`` (E, 3) the receiver positions the line of sight was computed from, ENU m, and
-    ``rx_source`` their :class:`dr_fg.products.ReceiverPositions` source code (None in runs before them).
+    ``rx_source`` their :class:`dr_fg.products.ReceiverPositions` source code (None in runs before them);
+    ``long_pseudorange`` (or None) the signals whose Dopplers ``exclude_long_pseudoranges`` left out.
     """
 
     t_gps_s: np.ndarray
@@ -112,6 +114,7 @@ class GnssSeries:
     joint_rejected: np.ndarray | None = None
     rx_enu_m: np.ndarray | None = None
     rx_source: np.ndarray | None = None
+    long_pseudorange: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -234,6 +234,8 @@ def _log_plots(rec, results: RunResults, ref: Reference | None, colors: dict) ->
             counts.append(("used_tc", g.tc_used.sum(axis=1), TC_RGB))
         if g.tc_cn0_excluded is not None:
             counts.append(("cn0_excluded_tc", g.tc_cn0_excluded.sum(axis=1), SAT_CLASS_RGB[SAT_EXCLUDED]))
+        if g.long_pseudorange is not None:
+            counts.append(("long_pseudorange", g.long_pseudorange.sum(axis=1), SAT_CLASS_RGB[SAT_EXCLUDED]))
         for name, count, rgb in counts:
             _log_scalars(rec, f"/plots/satellites/{name}", g.t_gps_s, count, name, rgb, ref)
         groups.append("satellites")

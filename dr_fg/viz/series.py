@@ -77,6 +77,8 @@ def satellite_classes(gnss: GnssSeries, truth: GnssTruth | None) -> tuple[np.nda
         used, excluded = gnss.tc_used, gnss.tc_excluded
         if gnss.tc_cn0_excluded is not None:  # left out by their C/N0 before the window
             excluded = excluded | gnss.tc_cn0_excluded
+        if gnss.long_pseudorange is not None:  # left out by their pseudoranges before any method
+            excluded = excluded | gnss.long_pseudorange
     else:
         used, excluded = gnss.conv_used, gnss.conv_excluded
     return np.select([excluded, used], [SAT_EXCLUDED, SAT_USED], SAT_UNUSED), 0
