@@ -249,8 +249,8 @@ def pseudorange_shift(
 class _PseudorangeGeometry:
     """The pseudoranges of a drive on its (E, S) grid, for the shift of a track over windows of it.
 
-    ``corrected_m`` is the pseudorange plus the satellite clock (``P + c dts``), ``scale_m`` the robust
-    scale per measurement, 0 where ``used`` is False."""
+    ``corrected_m`` is the pseudorange plus the satellite clock (``P + c dts``, 0 where ``used`` is
+    False), ``scale_m`` the robust scale per measurement (``robust_k`` sigma; unread where unused)."""
 
     sat_ecef_m: np.ndarray
     corrected_m: np.ndarray
@@ -319,8 +319,8 @@ def _lower_quartile(r: np.ndarray) -> np.ndarray:
 
 
 def _robust_weights(res, used, scale, power: int) -> np.ndarray:
-    """IRLS weights over sigma^2 ``1 / (1 + (res / scale)^2)^power``: Cauchy (1) or Geman-McClure (2);
-    0 where unused."""
+    """IRLS weights ``1 / ((1 + (res / scale)^2)^power scale^2)`` (the scale is ``robust_k`` sigma):
+    Cauchy (1) or Geman-McClure (2); 0 where unused."""
     with np.errstate(invalid="ignore", divide="ignore"):
         w = 1.0 / ((1.0 + (res / scale) ** 2) ** power * scale**2)
     return np.where(used, w, 0.0)
