@@ -112,7 +112,8 @@ def _fixes_text(rx) -> str:
     )
     if n_off > SCATTERED_FIXES_SHARE * n_fix:
         text += ' (NLOS pseudoranges: receiver_track = "dead-reckoning" takes the line of sight from the '
-        text += "dead reckoning instead)"
+        text += "dead reckoning instead, and exclude_long_pseudoranges = true leaves the reflected signals "
+        text += "it finds out of the TC heading and the joint graph)"
     return text
 
 

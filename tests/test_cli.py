@@ -100,7 +100,7 @@ def test_info_counts_the_scattered_fixes_of_a_canyon(tmp_path):
     n_fix = drive.gnss.n_epochs - rx.n_held
     line = " ".join(next(x for x in res.stdout.splitlines() if x.startswith("receiver fixes")).split())
     assert f"{n_fix} epochs with a fix, {rx.n_rejected} (" in line and rx.n_rejected > 0.1 * n_fix
-    assert 'receiver_track = "dead-reckoning"' in line
+    assert 'receiver_track = "dead-reckoning"' in line and "exclude_long_pseudoranges = true" in line
 
 
 @pytest.mark.parametrize(
