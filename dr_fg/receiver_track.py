@@ -28,6 +28,7 @@ from dr_fg.errors import DataError
 from dr_fg.frames import R_ecef_enu, ecef_to_enu, enu_to_ecef
 from dr_fg.gnss.ephemeris import satellite_states_at_reception
 from dr_fg.gnss.geometry import elevation_azimuth
+from dr_fg.gnss.velocity import cn0_variance
 from dr_fg.io.containers import Ephemerides, GnssObservations, Origin
 from dr_fg.products import ReceiverPositions
 from dr_fg.trajectory import Trajectory
@@ -216,7 +217,7 @@ def pseudorange_shift(
     used = sat.valid & np.isfinite(obs.pseudorange_m) & np.isfinite(obs.cn0_dbhz)
     used &= el >= np.radians(elevation_mask_deg)
     used &= (used.sum(axis=1) >= 2)[:, None]
-    sigma = np.sqrt(sigma_floor_m**2 + cn0_coeff_m2hz * 10.0 ** (-np.where(used, obs.cn0_dbhz, 0.0) / 10.0))
+    sigma = np.sqrt(cn0_variance(np.where(used, obs.cn0_dbhz, 0.0), sigma_floor_m, cn0_coeff_m2hz))
     corrected = np.where(used, obs.pseudorange_m + C_MPS * sat.clock_bias_s, 0.0)
     geometry = _PseudorangeGeometry(sat.pos_ecef_m, corrected, sigma * robust_k, used)
     t = obs.t_gps_s

@@ -147,11 +147,17 @@ def range_rate_mps(
     return np.sum(u * rel_v, axis=-1) + np.asarray(clock_drift_mps) - C_MPS * sat.clock_drift
 
 
+def cn0_variance(cn0_dbhz, sigma_floor, cn0_coeff):
+    """The measurement variance of the module text, ``sigma_floor^2 + cn0_coeff * 10^(-C/N0 / 10)``,
+    for C/N0 in dB-Hz: in (m/s)^2 for range rates (coefficient in (m/s)^2 Hz), m^2 for ranges (m^2 Hz).
+    The one C/N0 weighting of the Doppler models and of the pseudorange shift."""
+    return sigma_floor**2 + cn0_coeff * 10.0 ** (-np.asarray(cn0_dbhz) / 10.0)
+
+
 def _variances(cn0_dbhz: np.ndarray, config: DopplerVelocityConfig) -> np.ndarray:
-    floor = config.sigma_floor_mps**2
     if config.weighting == "equal":
-        return np.full(cn0_dbhz.shape, floor)
-    return floor + config.cn0_coeff_m2hz_ps2 * 10.0 ** (-cn0_dbhz / 10.0)
+        return np.full(cn0_dbhz.shape, config.sigma_floor_mps**2)
+    return cn0_variance(cn0_dbhz, config.sigma_floor_mps, config.cn0_coeff_m2hz_ps2)
 
 
 @lru_cache(maxsize=64)

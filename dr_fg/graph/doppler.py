@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dr_fg.gnss.velocity import cn0_variance
 from dr_fg.graph.config import DopplerConfig
 from dr_fg.products import GnssProducts
 
@@ -44,8 +45,7 @@ def doppler_rows(gnss: GnssProducts, config: DopplerConfig) -> DopplerRows:
             & (cn0 >= config.min_cn0_dbhz)
         )
     var = (
-        config.sigma_floor_mps**2
-        + config.cn0_coeff_m2hz_ps2 * 10.0 ** (-np.nan_to_num(cn0) / 10.0)
+        cn0_variance(np.nan_to_num(cn0), config.sigma_floor_mps, config.cn0_coeff_m2hz_ps2)
         + (config.sigma_speed_mps * np.cos(np.nan_to_num(el))) ** 2
     )
     y = np.where(usable, prr - gnss.los_dot_sat_vel_mps + gnss.sat_clock_drift_mps, 0.0)

@@ -95,6 +95,7 @@ from dr_fg.antenna import antenna_motion
 from dr_fg.errors import DataError, EstimationError
 from dr_fg.frames import wrap_angle
 from dr_fg.gnss.cn0_template import Cn0Template, learn_los_cn0_template
+from dr_fg.gnss.velocity import cn0_variance
 from dr_fg.staged.config import StagedConfig
 from dr_fg.staged.correction import HeadingFixes
 from dr_fg.staged.tc_window import WindowSettings, WindowSums, ambiguity_gap, solve_windows
@@ -408,11 +409,16 @@ def reliability_test(t_s, heading_rad, gyro_heading_rad, reason, cfg: TcHeadingC
     if cfg.reliability_history == "accepted":
         return _sequential_test(t, heading_rad, gyro_heading_rad, ok, reason, cfg)
     n_passed, back, deviation = _reliability(t, heading_rad, gyro_heading_rad, ok, cfg)
-    short = (n_passed < cfg.reliability_min_epochs) | (back < cfg.reliability_min_span_s)
+    short = ~_enough_history(n_passed, back, cfg)
     reason[ok & short] = TcReason.SHORT_HISTORY
     # NaN fails: a standard deviation of a single epoch says nothing
     reason[ok & ~short & ~(deviation <= np.radians(cfg.reliability_max_deviation_deg))] = TcReason.UNRELIABLE
     return reason
+
+
+def _enough_history(n_epochs, back_s, cfg: TcHeadingConfig):
+    """Whether a history of ``n_epochs`` whose oldest lies ``back_s`` back may decide test 5."""
+    return (n_epochs >= cfg.reliability_min_epochs) & (back_s >= cfg.reliability_min_span_s)
 
 
 def _sequential_test(t, heading, gyro_heading, ok, reason, cfg: TcHeadingConfig) -> np.ndarray:
@@ -427,7 +433,7 @@ def _sequential_test(t, heading, gyro_heading, ok, reason, cfg: TcHeadingConfig)
     limit = np.radians(cfg.reliability_max_deviation_deg)
 
     def enough(hist, k):
-        return hist.size >= cfg.reliability_min_epochs and t[k] - t[hist].min() >= cfg.reliability_min_span_s
+        return _enough_history(hist.size, t[k] - t[hist].min(), cfg)
 
     def passes(hist, k):  # NaN fails: a standard deviation of a single epoch says nothing
         return _deviation(wrap_angle(d[hist] - d[k]), gyro_heading[k], gyro_heading[hist], cfg) <= limit
@@ -538,7 +544,7 @@ def tc_heading(
         usable_all &= ~weak
     outlier = gross_outliers(t, y_all, usable_all, cfg.outlier_window_s, cfg.outlier_threshold_mps)
     cn0_all = np.nan_to_num(cn0)
-    var = cfg.sigma_floor_mps**2 + cfg.cn0_coeff_m2hz_ps2 * 10.0 ** (-cn0_all / 10.0)
+    var = cn0_variance(cn0_all, cfg.sigma_floor_mps, cfg.cn0_coeff_m2hz_ps2)
     good = usable_all & ~outlier
     w_all = np.where(good, 1.0 / var, 0.0)
     y_all = np.where(good, y_all, 0.0)
