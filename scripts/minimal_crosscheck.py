@@ -2,8 +2,9 @@
 
 For each run folder (written by ``dr-fg run`` with ``imu+gps-tc``), the minimal implementation of
 ``tests/minimal_imu_gps_tc.py`` runs on the drive its run.toml names, from the same start (the receiver
-track's first fix), and both are scored against the drive's reference the way ``dr-fg evaluate``
-scores: error per 100 m [m] (heading RMS [deg]).
+track's first fix), calibrated online as the method is and, beside it, by one batch fit over the whole
+drive (which no online method can have); all are scored against the drive's reference the way ``dr-fg
+evaluate`` scores: error per 100 m [m] (heading RMS [deg]).
 
     python scripts/minimal_crosscheck.py RUN_DIR [RUN_DIR ...]
 """
@@ -26,9 +27,12 @@ from minimal_imu_gps_tc import NoTcHeading, minimal_imu_gps_tc  # noqa: E402  (t
 METHOD = "imu+gps-tc"
 
 
-def compare(run_dir: Path) -> tuple[dict, dict | None]:
-    """(library's scores, minimal implementation's scores) on one run's drive; None for the minimal
-    one when it accepted no TC heading."""
+CALIBRATIONS = ("online", "batch")
+
+
+def compare(run_dir: Path) -> tuple[dict, dict[str, dict | None]]:
+    """(library's scores, the minimal implementation's scores per calibration) on one run's drive; None
+    for a minimal one that accepted no TC heading."""
     res = read_results(run_dir)
     if res.drive_path is None or METHOD not in res.trajectories:
         raise DataError(f"needs a [drive] path in run.toml and trajectory_{METHOD}.tum", run_dir)
@@ -38,11 +42,14 @@ def compare(run_dir: Path) -> tuple[dict, dict | None]:
     ref = reference_trajectory(drive.reference)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
     ours = evaluate_trajectory(res.trajectories[METHOD], ref)
-    try:
-        minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin))
-    except NoTcHeading:  # nothing to score
-        return ours, None
-    return ours, evaluate_trajectory(minimal, ref)
+    theirs: dict[str, dict | None] = {}
+    for calibration in CALIBRATIONS:
+        try:
+            minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin), calibration)
+            theirs[calibration] = evaluate_trajectory(minimal, ref)
+        except NoTcHeading:  # nothing to score
+            theirs[calibration] = None
+    return ours, theirs
 
 
 def _cell(scores: dict | None) -> str:
@@ -55,17 +62,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", type=Path, nargs="+", help="run folders written by dr-fg run")
     args = ap.parse_args()
-    print("| run | library | minimal |\n|---|---|---|")
-    worse = 0
+    print("| run | library | minimal, online | minimal, batch |\n|---|---|---|---|")
+    worse = dict.fromkeys(CALIBRATIONS, 0)
     for run in args.runs:
         try:
             ours, theirs = compare(run)
         except DrFgError as err:
             raise SystemExit(f"error: {err}") from None
-        cells = [_cell(m) for m in (ours, theirs)]
-        print(f"| {run} | {cells[0]} | {cells[1]} |")
-        worse += theirs is not None and ours["error_per_100m_m"] > theirs["error_per_100m_m"]
-    print(f"\nlibrary worse than the minimal implementation on {worse} of {len(args.runs)} run(s)")
+        cells = [_cell(m) for m in (ours, *theirs.values())]
+        print(f"| {run} | {' | '.join(cells)} |")
+        for calibration, scores in theirs.items():
+            worse[calibration] += scores is not None and ours["error_per_100m_m"] > scores["error_per_100m_m"]
+    for calibration, n in worse.items():
+        print(
+            f"library worse than the minimal one calibrated {calibration} on {n} of {len(args.runs)} run(s)"
+        )
 
 
 if __name__ == "__main__":

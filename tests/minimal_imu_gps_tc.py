@@ -1,13 +1,16 @@
 """A minimal implementation of ``imu+gps-tc`` written from the paper alone, to check the library's against.
 
 Nothing of :mod:`dr_fg.staged` is used: only the drive's CAN log and the per-epoch GNSS quantities
-(:class:`dr_fg.products.GnssProducts`). Deliberately simple, and with one advantage over the library:
-the calibration is a batch fit over the whole drive (the library's is online, causal).
+(:class:`dr_fg.products.GnssProducts`). Deliberately simple. Its calibration comes in two forms: over a
+growing history, as the paper and the library calibrate (``calibration="online"``), or as one batch fit
+over the whole drive (``"batch"``), an advantage no online method has: every epoch is calibrated with
+the references still to come.
 
 1. Calibration (3.3, 3.4): conventional fixes with at least five satellites and 2 m/s; the wheel scale
    by least squares of wheel against Doppler speed, the gyro bias by a straight line fitted to Doppler
    heading minus integrated yaw rate; references more than 3 robust sigmas (at least 0.1 m/s / 1 deg)
-   off the fit are dropped and the fit repeated.
+   off the fit are dropped and the fit repeated. Online, the fit over the references up to each one is
+   in force from it to the next, and the first fit over ten references holds before it.
 2. TC heading (3.5): at every epoch, the last 2 s of pseudorange rates with the heading carried by the
    calibrated gyro and a clock drift linear in time, ``prr - u.v_sat + c dts_dot = -V (uE cos th + uN
    sin th) + rho0 - alpha dt``: a grid over the heading (1 deg) with the clock solved linearly, refined
@@ -35,6 +38,7 @@ MIN_SATELLITES = 3
 RELIABILITY_S = 2.0
 RELIABILITY_EPOCHS = 10
 MAX_RELIABILITY_VAR_RAD2 = np.radians(0.5) ** 2
+MIN_ONLINE_REFERENCES = 10
 
 
 class NoTcHeading(ValueError):
@@ -60,17 +64,41 @@ def _robust_fit(A, y, floor):
     return x
 
 
-def calibrate(drive, gnss):
-    """(wheel scale, gyro bias rad/s), batch fits against the conventional Doppler fixes."""
+def references(drive, gnss):
+    """Times (s), wheel speed (m/s), Doppler speed (m/s) and Doppler heading minus the integrated yaw
+    rate (rad, unwrapped) at the conventional fixes used as references."""
     can, v = drive.can, gnss.velocity
     ok = v.valid & (v.n_used >= 5) & (v.speed_mps >= MIN_SPEED_MPS)
     ok &= (v.t_gps_s >= can.t_s[0]) & (v.t_gps_s <= can.t_s[-1])
-    wheel = np.interp(v.t_gps_s[ok], can.t_s, can.wheel_speed_mps)
-    (scale,) = _robust_fit(wheel[:, None], v.speed_mps[ok], 0.1)
     t = v.t_gps_s[ok]
+    wheel = np.interp(t, can.t_s, can.wheel_speed_mps)
     e = np.unwrap(_wrap(v.heading_rad[ok] - np.interp(t, can.t_s, _cumtrapz(can.t_s, can.yaw_rate_radps))))
+    return t, wheel, v.speed_mps[ok], e
+
+
+def fits_to(t, wheel, speed, e):
+    """(wheel scale, gyro bias rad/s) fitted to the references given."""
+    (scale,) = _robust_fit(wheel[:, None], speed, 0.1)
     h0, minus_b = _robust_fit(np.column_stack([np.ones(t.size), t - t[0]]), e, np.radians(1.0))
     return float(scale), float(-minus_b)
+
+
+def calibrate(drive, gnss):
+    """(wheel scale, gyro bias rad/s), batch fits against the conventional Doppler fixes."""
+    return fits_to(*references(drive, gnss))
+
+
+def calibrate_online(drive, gnss):
+    """(wheel scale (N,), gyro bias (N,) rad/s) at the CAN times, each fitted to the references up to
+    then; before the first fit over ``MIN_ONLINE_REFERENCES`` references, that fit."""
+    t, wheel, speed, e = references(drive, gnss)
+    n = t.size
+    if n < MIN_ONLINE_REFERENCES:
+        raise ValueError(f"{n} references, fewer than the {MIN_ONLINE_REFERENCES} an online fit needs")
+    fits = np.array([fits_to(t[: k + 1], wheel[: k + 1], speed[: k + 1], e[: k + 1]) for k in range(n)])
+    fits[: MIN_ONLINE_REFERENCES - 1] = fits[MIN_ONLINE_REFERENCES - 1]
+    k = np.clip(np.searchsorted(t, drive.can.t_s, side="right") - 1, 0, n - 1)
+    return fits[k, 0], fits[k, 1]
 
 
 def _solve_window(y, a, c, dt, grid):
@@ -91,10 +119,11 @@ def _solve_window(y, a, c, dt, grid):
 
 
 def tc_headings(drive, gnss, scale, bias):
-    """(E,) TC heading (NaN where not accepted), ENU from east, rad."""
+    """(E,) TC heading (NaN where not accepted), ENU from east, rad; ``scale`` and ``bias`` (rad/s) one
+    value each or one per CAN time."""
     can, g = drive.can, gnss
     t = g.t_gps_s
-    speed = scale * np.interp(t, can.t_s, can.wheel_speed_mps)
+    speed = np.interp(t, can.t_s, scale * can.wheel_speed_mps)
     H = np.interp(t, can.t_s, _cumtrapz(can.t_s, can.yaw_rate_radps - bias))
     y_all = g.prr_mps - g.los_dot_sat_vel_mps + g.sat_clock_drift_mps
     usable = np.isfinite(y_all) & (g.el_rad >= np.radians(10.0))
@@ -169,8 +198,11 @@ def corrected_dead_reckoning(drive, gnss, scale, bias, heading, p0_enu_m):
     return Trajectory.from_yaw(t, p, _wrap(yaw))
 
 
-def minimal_imu_gps_tc(drive, gnss, p0_enu_m) -> tuple[Trajectory, np.ndarray]:
-    """The trajectory at the CAN times and the (E,) accepted TC headings (NaN elsewhere)."""
-    scale, bias = calibrate(drive, gnss)
+def minimal_imu_gps_tc(drive, gnss, p0_enu_m, calibration: str = "online") -> tuple[Trajectory, np.ndarray]:
+    """The trajectory at the CAN times and the (E,) accepted TC headings (NaN elsewhere), calibrated
+    ``"online"`` (over a growing history) or ``"batch"`` (over the whole drive)."""
+    if calibration not in ("online", "batch"):
+        raise ValueError(f"calibration must be 'online' or 'batch', got {calibration!r}")
+    scale, bias = (calibrate_online if calibration == "online" else calibrate)(drive, gnss)
     heading = tc_headings(drive, gnss, scale, bias)
     return corrected_dead_reckoning(drive, gnss, scale, bias, heading, p0_enu_m), heading

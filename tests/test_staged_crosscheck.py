@@ -7,7 +7,16 @@ import json
 
 import numpy as np
 import pytest
-from minimal_imu_gps_tc import NoTcHeading, calibrate, corrected_dead_reckoning, minimal_imu_gps_tc
+from minimal_imu_gps_tc import (
+    MIN_ONLINE_REFERENCES,
+    NoTcHeading,
+    calibrate,
+    calibrate_online,
+    corrected_dead_reckoning,
+    fits_to,
+    minimal_imu_gps_tc,
+    references,
+)
 
 from dr_fg.evaluate import evaluate_trajectory, reference_trajectory
 from dr_fg.io import load_drive
@@ -35,14 +44,37 @@ def test_the_minimal_implementation_is_a_fair_one(drive_and_run):
     assert np.degrees(bias) == pytest.approx(truth["gyro_bias_degps"]["mean"], abs=0.05)
 
 
-def test_imu_gps_tc_is_no_worse_than_the_minimal_implementation(drive_and_run):
-    """Seed 0 (measured): library 0.074 m per 100 m (0.09 deg heading RMS), minimal 0.240 (0.30); seed
-    8: 0.264 (0.30) against 0.270 (0.33); with the 2 s TC window the library's seed 8 is 0.303. The
+def test_the_online_calibration_grows_its_history_and_ends_at_the_batch_fit(drive_and_run):
+    """Over a growing history: the fit in force at the last CAN time is the one over every reference,
+    i.e. the batch fit; up to the tenth reference the fit over the first ten holds; halfway, the fit
+    over the references so far; and the scale changes only at reference times."""
+    path, _ = drive_and_run
+    drive = load_drive(path)
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    scale, bias = calibrate_online(drive, gnss)
+    assert scale.shape == bias.shape == drive.can.t_s.shape
+    assert (scale[-1], bias[-1]) == pytest.approx(calibrate(drive, gnss), rel=1e-9)
+    refs = references(drive, gnss)
+    t_ref, n = refs[0], MIN_ONLINE_REFERENCES
+    before = drive.can.t_s < t_ref[n - 1]
+    assert before.any()
+    assert np.all(scale[before] == fits_to(*(x[:n] for x in refs))[0])
+    half = t_ref.size // 2
+    at = int(np.searchsorted(drive.can.t_s, t_ref[half], side="right"))  # the first CAN time after it
+    assert (scale[at], bias[at]) == pytest.approx(fits_to(*(x[: half + 1] for x in refs)), rel=1e-12)
+    assert np.count_nonzero(np.diff(scale)) <= t_ref.size - n
+
+
+@pytest.mark.parametrize("calibration", ["online", "batch"])
+def test_imu_gps_tc_is_no_worse_than_the_minimal_implementation(drive_and_run, calibration):
+    """Measured, error per 100 m (heading RMS): seed 0 library 0.074 m (0.09 deg), minimal calibrated
+    online as the method is 0.534 (3.61), over the whole drive in one batch 0.240 (0.30); seed 8 0.264
+    (0.30) against 0.294 (0.44) and 0.270 (0.33); with the 2 s TC window the library's seed 8 is 0.303. The
     minimal one accepts TC headings that the library's ambiguity, sigma and reliability tests refuse."""
     path, run = drive_and_run
     drive = load_drive(path)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
-    minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin))
+    minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin), calibration)
     theirs = evaluate_trajectory(minimal, reference_trajectory(drive.reference))
     ours = run.metrics["methods"]["imu+gps-tc"]
     assert ours["error_per_100m_m"] <= theirs["error_per_100m_m"]
