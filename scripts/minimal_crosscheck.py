@@ -22,7 +22,7 @@ from dr_fg.io.results_reader import read_results
 from dr_fg.products import gnss_products
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from minimal_imu_gps_tc import NoTcHeading, minimal_imu_gps_tc  # noqa: E402  (the independent reference lives in tests/)
+from minimal_imu_gps_tc import NoTcHeading, TooFewReferences, minimal_imu_gps_tc  # noqa: E402  (the independent reference lives in tests/)
 
 METHOD = "imu+gps-tc"
 
@@ -30,9 +30,9 @@ METHOD = "imu+gps-tc"
 CALIBRATIONS = ("online", "batch")
 
 
-def compare(run_dir: Path) -> tuple[dict, dict[str, dict | None]]:
-    """(library's scores, the minimal implementation's scores per calibration) on one run's drive; None
-    for a minimal one that accepted no TC heading."""
+def compare(run_dir: Path) -> tuple[dict, dict[str, dict | str]]:
+    """(library's scores, the minimal implementation's scores per calibration) on one run's drive; for
+    a minimal one that could not run, why."""
     res = read_results(run_dir)
     if res.drive_path is None or METHOD not in res.trajectories:
         raise DataError(f"needs a [drive] path in run.toml and trajectory_{METHOD}.tum", run_dir)
@@ -42,19 +42,21 @@ def compare(run_dir: Path) -> tuple[dict, dict[str, dict | None]]:
     ref = reference_trajectory(drive.reference)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
     ours = evaluate_trajectory(res.trajectories[METHOD], ref)
-    theirs: dict[str, dict | None] = {}
+    theirs: dict[str, dict | str] = {}
     for calibration in CALIBRATIONS:
         try:
             minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin), calibration)
             theirs[calibration] = evaluate_trajectory(minimal, ref)
         except NoTcHeading:  # nothing to score
-            theirs[calibration] = None
+            theirs[calibration] = "no TC heading accepted"
+        except TooFewReferences as err:
+            theirs[calibration] = f"not calibrated: {err}"
     return ours, theirs
 
 
-def _cell(scores: dict | None) -> str:
-    if scores is None:
-        return "no TC heading accepted"
+def _cell(scores: dict | str) -> str:
+    if isinstance(scores, str):
+        return scores
     return f"{scores['error_per_100m_m']:.3f} ({scores['heading_rms_deg']:.2f})"
 
 
@@ -72,7 +74,8 @@ def main() -> None:
         cells = [_cell(m) for m in (ours, *theirs.values())]
         print(f"| {run} | {' | '.join(cells)} |")
         for calibration, scores in theirs.items():
-            worse[calibration] += scores is not None and ours["error_per_100m_m"] > scores["error_per_100m_m"]
+            scored = isinstance(scores, dict)
+            worse[calibration] += scored and ours["error_per_100m_m"] > scores["error_per_100m_m"]
     for calibration, n in worse.items():
         print(
             f"library worse than the minimal one calibrated {calibration} on {n} of {len(args.runs)} run(s)"

@@ -8,8 +8,11 @@ often ``vo+gps-tc`` beats ``imu+gps-tc`` and the range of ``vo+gps-tc / vo+gps``
 camera give the same figures every run; they are the baseline the others are compared with.
 
     python scripts/vo_spread.py [--drive DIR] [--runs 8] [--pixels 2] [--methods vo,vo+gps,...]
+        [--config FILE.toml]
 
 The default drive is the demo drive (``dr-fg demo``'s, generated into the cache on first use).
+``--config`` takes run settings as ``dr-fg run --config`` does (RunConfig fields in TOML), so a
+setting's effect on a camera method can be told from the chance.
 """
 
 from __future__ import annotations
@@ -17,9 +20,11 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+from dr_fg.cli import config_values
 from dr_fg.errors import DrFgError
 from dr_fg.io import load_drive
 from dr_fg.pipeline import Pipeline, RunConfig
@@ -65,13 +70,15 @@ def spread() -> None:
     ap.add_argument("--runs", type=int, default=8, help="nudged runs (seeds 1..runs)")
     ap.add_argument("--pixels", type=int, default=2, help="pixels nudged per frame")
     ap.add_argument("--methods", default=DEFAULT_METHODS, help="comma-separated methods")
+    ap.add_argument("--config", type=Path, default=None, help="run settings (TOML), as dr-fg run --config")
     args = ap.parse_args()
     if args.runs < 1 or args.pixels < 1:
         ap.error(f"--runs and --pixels must be at least 1, got {args.runs} and {args.pixels}")
 
     path = args.drive or demo_drive()
     drive = load_drive(path)
-    pipeline = Pipeline(path, RunConfig(methods=args.methods.split(",")))
+    settings = {**config_values(args.config), "methods": tuple(args.methods.split(","))}
+    pipeline = Pipeline(path, RunConfig.build(**settings))
     t0 = time.perf_counter()
     plain = figures(pipeline, drive)
     runs = []

@@ -45,6 +45,10 @@ class NoTcHeading(ValueError):
     """The minimal implementation accepted no TC heading on the drive: it has nothing to correct with."""
 
 
+class TooFewReferences(ValueError):
+    """Too few conventional fixes pass the minimal implementation's reference test to calibrate with."""
+
+
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -85,7 +89,10 @@ def fits_to(t, wheel, speed, e):
 
 def calibrate(drive, gnss):
     """(wheel scale, gyro bias rad/s), batch fits against the conventional Doppler fixes."""
-    return fits_to(*references(drive, gnss))
+    refs = references(drive, gnss)
+    if refs[0].size < 2:
+        raise TooFewReferences(f"{refs[0].size} references, fewer than the 2 a batch fit needs")
+    return fits_to(*refs)
 
 
 def calibrate_online(drive, gnss):
@@ -94,7 +101,7 @@ def calibrate_online(drive, gnss):
     t, wheel, speed, e = references(drive, gnss)
     n = t.size
     if n < MIN_ONLINE_REFERENCES:
-        raise ValueError(f"{n} references, fewer than the {MIN_ONLINE_REFERENCES} an online fit needs")
+        raise TooFewReferences(f"{n} references, fewer than the {MIN_ONLINE_REFERENCES} an online fit needs")
     fits = np.array([fits_to(t[: k + 1], wheel[: k + 1], speed[: k + 1], e[: k + 1]) for k in range(n)])
     fits[: MIN_ONLINE_REFERENCES - 1] = fits[MIN_ONLINE_REFERENCES - 1]
     k = np.clip(np.searchsorted(t, drive.can.t_s, side="right") - 1, 0, n - 1)

@@ -4,12 +4,14 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from minimal_imu_gps_tc import (
     MIN_ONLINE_REFERENCES,
     NoTcHeading,
+    TooFewReferences,
     calibrate,
     calibrate_online,
     corrected_dead_reckoning,
@@ -128,3 +130,19 @@ def test_more_tc_passes_find_the_scale_that_the_paper_s_fit_could_not(drive_and_
     assert off[3] < 1.5e-3 and off[3] < off[1] / 5
     errors = {n: r["methods"]["imu+gps-tc"]["error_per_100m_m"] for n, r in runs.items()}
     assert errors[3] < errors[1]
+
+
+def test_the_minimal_implementation_refuses_a_drive_without_references(drive_and_run):
+    """With too few conventional fixes to calibrate with, either calibration says so rather than fit
+    what it cannot: over one reference the gyro bias's line fit is underdetermined, and numpy's least
+    squares quietly gave a bias of 0."""
+    path, _ = drive_and_run
+    drive = load_drive(path)
+    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    v = gnss.velocity
+    few = v.valid & (np.cumsum(v.valid) <= 1)  # one valid fix: enough for neither fit
+    starved = replace(gnss, velocity=replace(v, valid=few))
+    with pytest.raises(TooFewReferences, match="fewer than the 2"):
+        calibrate(drive, starved)
+    with pytest.raises(TooFewReferences, match="fewer than the 10"):
+        calibrate_online(drive, starved)
