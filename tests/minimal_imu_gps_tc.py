@@ -102,9 +102,11 @@ def calibrate_online(drive, gnss):
     n = t.size
     if n < MIN_ONLINE_REFERENCES:
         raise TooFewReferences(f"{n} references, fewer than the {MIN_ONLINE_REFERENCES} an online fit needs")
-    fits = np.array([fits_to(t[: k + 1], wheel[: k + 1], speed[: k + 1], e[: k + 1]) for k in range(n)])
-    fits[: MIN_ONLINE_REFERENCES - 1] = fits[MIN_ONLINE_REFERENCES - 1]
-    k = np.clip(np.searchsorted(t, drive.can.t_s, side="right") - 1, 0, n - 1)
+    first = MIN_ONLINE_REFERENCES - 1  # the fit after the tenth reference also holds before it
+    fits = np.array(
+        [fits_to(t[: k + 1], wheel[: k + 1], speed[: k + 1], e[: k + 1]) for k in range(first, n)]
+    )
+    k = np.clip(np.searchsorted(t, drive.can.t_s, side="right") - 1, first, n - 1) - first
     return fits[k, 0], fits[k, 1]
 
 
