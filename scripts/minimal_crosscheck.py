@@ -42,10 +42,11 @@ def compare(run_dir: Path) -> tuple[dict, dict[str, dict | str]]:
     ref = reference_trajectory(drive.reference)
     gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
     ours = evaluate_trajectory(res.trajectories[METHOD], ref)
+    p0 = gnss.rx.first_fix_enu_m(drive.origin)
     theirs: dict[str, dict | str] = {}
     for calibration in CALIBRATIONS:
         try:
-            minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin), calibration)
+            minimal, _ = minimal_imu_gps_tc(drive, gnss, p0, calibration)
             theirs[calibration] = evaluate_trajectory(minimal, ref)
         except NoTcHeading:  # nothing to score
             theirs[calibration] = "no TC heading accepted"

@@ -35,24 +35,29 @@ def drive_and_run(request, tmp_path_factory):
     return path, run
 
 
-def test_the_minimal_implementation_is_a_fair_one(drive_and_run):
-    """Its batch calibration recovers the simulated sensor errors, as the library's does."""
+@pytest.fixture(scope="module")
+def loaded(drive_and_run):
+    """The drive of ``drive_and_run`` and its GNSS products, loaded once per seed."""
     path, _ = drive_and_run
     drive = load_drive(path)
-    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    return drive, gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+
+
+def test_the_minimal_implementation_is_a_fair_one(drive_and_run, loaded):
+    """Its batch calibration recovers the simulated sensor errors, as the library's does."""
+    path, _ = drive_and_run
+    drive, gnss = loaded
     truth = json.loads((path / "truth" / "sensors.json").read_text())
     scale, bias = calibrate(drive, gnss)
     assert scale == pytest.approx(1.0 / truth["wheel_scale"], rel=5e-3)
     assert np.degrees(bias) == pytest.approx(truth["gyro_bias_degps"]["mean"], abs=0.05)
 
 
-def test_the_online_calibration_grows_its_history_and_ends_at_the_batch_fit(drive_and_run):
+def test_the_online_calibration_grows_its_history_and_ends_at_the_batch_fit(loaded):
     """Over a growing history: the fit in force at the last CAN time is the one over every reference,
     i.e. the batch fit; up to the tenth reference the fit over the first ten holds; halfway, the fit
     over the references so far; and the scale changes only at reference times."""
-    path, _ = drive_and_run
-    drive = load_drive(path)
-    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    drive, gnss = loaded
     scale, bias = calibrate_online(drive, gnss)
     assert scale.shape == bias.shape == drive.can.t_s.shape
     assert (scale[-1], bias[-1]) == pytest.approx(calibrate(drive, gnss), rel=1e-9)
@@ -68,14 +73,13 @@ def test_the_online_calibration_grows_its_history_and_ends_at_the_batch_fit(driv
 
 
 @pytest.mark.parametrize("calibration", ["online", "batch"])
-def test_imu_gps_tc_is_no_worse_than_the_minimal_implementation(drive_and_run, calibration):
+def test_imu_gps_tc_is_no_worse_than_the_minimal_implementation(drive_and_run, loaded, calibration):
     """Measured, error per 100 m (heading RMS): seed 0 library 0.074 m (0.09 deg), minimal calibrated
     online as the method is 0.534 (3.61), over the whole drive in one batch 0.240 (0.30); seed 8 0.264
     (0.30) against 0.294 (0.44) and 0.270 (0.33); with the 2 s TC window the library's seed 8 is 0.303. The
     minimal one accepts TC headings that the library's ambiguity, sigma and reliability tests refuse."""
-    path, run = drive_and_run
-    drive = load_drive(path)
-    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    _, run = drive_and_run
+    drive, gnss = loaded
     minimal, _ = minimal_imu_gps_tc(drive, gnss, gnss.rx.first_fix_enu_m(drive.origin), calibration)
     theirs = evaluate_trajectory(minimal, reference_trajectory(drive.reference))
     ours = run.metrics["methods"]["imu+gps-tc"]
@@ -83,12 +87,10 @@ def test_imu_gps_tc_is_no_worse_than_the_minimal_implementation(drive_and_run, c
     assert ours["heading_rms_deg"] <= theirs["heading_rms_deg"]
 
 
-def test_the_minimal_implementation_refuses_a_drive_without_tc_headings(drive_and_run):
+def test_the_minimal_implementation_refuses_a_drive_without_tc_headings(loaded):
     """With no accepted TC heading it has nothing to correct with, and says so (simulated seed 47 has
     none; it raised an IndexError before), rather than dead-reckoning from an unknown heading."""
-    path, _ = drive_and_run
-    drive = load_drive(path)
-    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    drive, gnss = loaded
     none = np.full(gnss.t_gps_s.size, np.nan)
     with pytest.raises(NoTcHeading, match="no TC heading"):
         corrected_dead_reckoning(drive, gnss, 1.0, 0.0, none, np.zeros(3))
@@ -132,13 +134,11 @@ def test_more_tc_passes_find_the_scale_that_the_paper_s_fit_could_not(drive_and_
     assert errors[3] < errors[1]
 
 
-def test_the_minimal_implementation_refuses_a_drive_without_references(drive_and_run):
+def test_the_minimal_implementation_refuses_a_drive_without_references(loaded):
     """With too few conventional fixes to calibrate with, either calibration says so rather than fit
     what it cannot: over one reference the gyro bias's line fit is underdetermined, and numpy's least
     squares quietly gave a bias of 0."""
-    path, _ = drive_and_run
-    drive = load_drive(path)
-    gnss = gnss_products(drive.gnss, drive.ephemerides, drive.origin)
+    drive, gnss = loaded
     v = gnss.velocity
     few = v.valid & (np.cumsum(v.valid) <= 1)  # one valid fix: enough for neither fit
     starved = replace(gnss, velocity=replace(v, valid=few))
