@@ -154,8 +154,14 @@ def test_bundle_on_real_pair_recovers_pose_and_depth(pair, plain_tracks):
 @pytest.mark.parametrize("yaw_deg", [3.0, -3.0])
 def test_bundle_recovers_a_real_turn(pair, yaw_deg):
     """The right photograph turned by a known yaw (the image of a camera rotated about its centre is a
-    homography of the original, whatever the depth): the bundle's second pose turns by it. Measured:
-    3.000 and -2.920 deg."""
+    homography of the original, whatever the depth): the bundle's second pose turns by it.
+
+    The bundle is run to convergence. By default it takes one Levenberg-Marquardt iteration per window,
+    which a drive's sliding window repeats for every keyframe; a lone pair gets only the one, and on this
+    weakly conditioned pair that leaves the answer where the essential-matrix RANSAC started it, which
+    differs between OpenCV builds (one iteration: 3.000 / -2.920 deg with 5.1, 2.769 / -2.304 with 4.10;
+    the start 3.149 / -3.043 and 2.661 / -2.089). Converged: 2.998 / -3.017 deg with 5.1, 3.027 / -2.998
+    with 4.10, the whole rotation within 0.035 deg of the truth."""
     left, right, _, calibration = pair
     R_body = rot_zyx(np.radians(yaw_deg), 0.0, 0.0)
     R_bc = T_BODY_CAMERA[:3, :3]
@@ -165,10 +171,10 @@ def test_bundle_recovers_a_real_turn(pair, yaw_deg):
     turned = cv2.warpPerspective(right, H, (right.shape[1], right.shape[0]), flags=cv2.INTER_LINEAR)
     a, b, *_ = tracked((left, turned, None, calibration))
     assert b.status == "ok"
-    bundle = SlidingWindowBundle(K, T_BODY_CAMERA, np.eye(4), BundleConfig())
+    bundle = SlidingWindowBundle(K, T_BODY_CAMERA, np.eye(4), BundleConfig(lm_max_iterations=50))
     bundle.add_keyframe(0, a.ids, a.px_undistorted, 0.0)
     assert bundle.add_keyframe(1, b.ids[b.inlier], b.px_undistorted[b.inlier], BASELINE_M) == "two_view"
     _, T = bundle.keyframe_poses()
     R = T[0, :3, :3].T @ T[1, :3, :3]
-    assert np.degrees(np.arctan2(R[1, 0], R[0, 0])) == pytest.approx(yaw_deg, abs=0.4)
-    assert np.degrees(rotation_angle_rad(R_body.T @ R)) < 0.4
+    assert np.degrees(np.arctan2(R[1, 0], R[0, 0])) == pytest.approx(yaw_deg, abs=0.1)
+    assert np.degrees(rotation_angle_rad(R_body.T @ R)) < 0.1
