@@ -22,7 +22,11 @@ from dr_fg.io.results_reader import read_results
 from dr_fg.products import gnss_products
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from minimal_imu_gps_tc import NoTcHeading, TooFewReferences, minimal_imu_gps_tc  # noqa: E402  (the independent reference lives in tests/)
+from minimal_imu_gps_tc import (  # noqa: E402  (the independent reference lives in tests/)
+    NoTcHeading,
+    TooFewReferences,
+    minimal_imu_gps_tc,
+)
 
 METHOD = "imu+gps-tc"
 
