@@ -120,24 +120,25 @@ def test_front_end_epipolar_check_on_real_images(plain_tracks):
 
 def test_bundle_on_real_pair_recovers_pose_and_depth(pair, plain_tracks):
     """Two keyframes 0.193 m apart: the essential matrix, scaled by the 'wheel distance', starts the second
-    pose and the bundle adjustment refines it with the landmarks. Against the truth (identity rotation,
-    0.193 m along body x) and the ground-truth depth ``Z = f B / (d + 31.086)``.
+    pose and the bundle adjustment, run to convergence (a lone pair, see the turn test below), refines it
+    with the landmarks. Against the truth (identity rotation, 0.193 m along body x) and the ground-truth
+    depth ``Z = f B / (d + 31.086)``.
 
-    Measured: rotation 0.33 deg, position 0.1955 m along x and 0.7 mm across, reprojection RMS 0.2 px,
-    landmark depth 10 % long (median). A pair this narrow (41 deg field of view, 0.19 m baseline for 3-10 m
-    of depth) only weakly separates a turn about the camera's y axis from a change of depth: a yaw e adds
-    e / B to every inverse depth, and 0.33 deg (0.0058 rad) is 0.030 / m against 0.1-0.3 / m."""
+    Measured: rotation 0.056 deg, position 0.1930 m along x and 0.2 mm across, reprojection RMS 0.17 px,
+    landmark depth 1.2 % off (median of the absolute error), with OpenCV 5.1 and 4.10 alike. After the
+    one iteration a drive's window takes: 0.33 deg, 0.1955 m, depth 10 % long (a yaw e adds e / B to every
+    inverse depth: 0.33 deg is 0.030 / m against 0.1-0.3 / m)."""
     a, b, *_ = plain_tracks
     disparity_px, calibration = pair[2], pair[3]
-    bundle = SlidingWindowBundle(calibration.K, T_BODY_CAMERA, np.eye(4), BundleConfig())
+    bundle = SlidingWindowBundle(calibration.K, T_BODY_CAMERA, np.eye(4), BundleConfig(lm_max_iterations=50))
     assert bundle.add_keyframe(0, a.ids, a.px_undistorted, 0.0) == "first"
     assert bundle.add_keyframe(1, b.ids[b.inlier], b.px_undistorted[b.inlier], BASELINE_M) == "two_view"
     _, T = bundle.keyframe_poses()
     step = T[1, :3, 3] - T[0, :3, 3]
-    assert np.degrees(rotation_angle_rad(T[0, :3, :3].T @ T[1, :3, :3])) < 0.6
-    assert step[0] == pytest.approx(BASELINE_M, rel=0.02)
-    assert np.hypot(step[1], step[2]) < 0.005
-    assert bundle.stats.reprojection_rms_px[-1] < 0.5
+    assert np.degrees(rotation_angle_rad(T[0, :3, :3].T @ T[1, :3, :3])) < 0.15
+    assert step[0] == pytest.approx(BASELINE_M, rel=0.005)
+    assert np.hypot(step[1], step[2]) < 0.002
+    assert bundle.stats.reprojection_rms_px[-1] < 0.3
 
     ids, p_world_m = bundle.landmarks()
     assert ids.size >= 150  # 233
@@ -148,7 +149,7 @@ def test_bundle_on_real_pair_recovers_pose_and_depth(pair, plain_tracks):
     rel = z_m / z_true_m - 1.0
     rel = rel[np.isfinite(rel)]
     assert rel.size >= 100  # 152
-    assert np.median(np.abs(rel)) < 0.15
+    assert np.median(np.abs(rel)) < 0.04
 
 
 @pytest.mark.parametrize("yaw_deg", [3.0, -3.0])
