@@ -120,6 +120,22 @@ def test_an_outlier_is_left_out_and_counted():
     assert np.abs(np.delete(plain, 40) - clean).max() > np.radians(0.02)  # 3 deg over ~80 blocks
 
 
+@pytest.mark.parametrize("outlier_span_rad", [None, np.radians(20.0)])
+def test_the_fit_is_the_same_when_numpy_raises_on_underflow(outlier_span_rad):
+    """A block 30 deg off underflows the Gaussian density of the tighter grid triples. Under
+    ``np.errstate(all="raise")`` (as a caller, or a library at import, may set it) the fit and the
+    smoothing come out as under numpy's default error state, and nothing raises."""
+    t, z, var, _ = measurements(seed=7, n=80, q=1e-8)
+    z[40] += np.radians(30.0)
+    fitted = fit_noise(t, z, var, outlier_span_rad=outlier_span_rad)
+    smoothed, inlier = smooth_offsets(t, z, var, fitted[0], outlier_span_rad=outlier_span_rad)
+    with np.errstate(all="raise"):
+        assert fit_noise(t, z, var, outlier_span_rad=outlier_span_rad) == fitted
+        again, inlier_again = smooth_offsets(t, z, var, fitted[0], outlier_span_rad=outlier_span_rad)
+    np.testing.assert_array_equal(again, smoothed)
+    np.testing.assert_array_equal(inlier_again, inlier)
+
+
 def test_the_likelihood_needs_three_linked_measurements():
     t, z, var, _ = measurements(seed=5, n=4)
     assert fit_noise(t, z, var, segment=[0, 1, 1, 2]) == (1e-2, 0.0, 1.0)  # the grid's largest q: blocks

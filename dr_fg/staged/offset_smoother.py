@@ -76,13 +76,16 @@ def _filter(t_s, z_rad, var_rad2, segment, turn_rad, q, a, scale, outlier_span_r
         x_pri[r], p_pri[r], inlier[r] = x, p, True
         s = p + scale * var_rad2[i]
         nu = z_rad[i] - x
-        density = np.exp(-0.5 * nu * nu / s) / np.sqrt(2.0 * np.pi * s)
-        if outlier_span_rad is not None and linked:  # a stretch's first measurement initialises it
-            spread = OUTLIER_SHARE / outlier_span_rad
-            inlier[r] = (1.0 - OUTLIER_SHARE) * density >= spread
-            loglik += np.log((1.0 - OUTLIER_SHARE) * density + spread)
-        elif linked:
-            loglik += np.log(density)
+        # Far in the tail the density underflows to 0, a zero likelihood (log -inf) for that triple, as
+        # meant; a caller's numpy error state (np.seterr(all="raise")) must not make that an exception.
+        with np.errstate(under="ignore", divide="ignore"):
+            density = np.exp(-0.5 * nu * nu / s) / np.sqrt(2.0 * np.pi * s)
+            if outlier_span_rad is not None and linked:  # a stretch's first measurement initialises it
+                spread = OUTLIER_SHARE / outlier_span_rad
+                inlier[r] = (1.0 - OUTLIER_SHARE) * density >= spread
+                loglik += np.log((1.0 - OUTLIER_SHARE) * density + spread)
+            elif linked:
+                loglik += np.log(density)
         k = np.where(inlier[r], p / s, 0.0)
         x, p = x + k * nu, (1.0 - k) * p
         x_post[r], p_post[r] = x, p
