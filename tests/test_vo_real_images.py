@@ -39,6 +39,8 @@ T_BODY_CAMERA[:3, :3] = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0
 # frames of a drive move less (the demo drive's tracked points: 99 % under 32 px); a wide-baseline pair
 # needs the fourth level.
 FRONT_END = FrontEndConfig(klt_levels=4)
+# A lone pair has no sliding window to repeat the bundle's one iteration per window: run it to convergence.
+CONVERGED = BundleConfig(lm_max_iterations=50)
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +132,7 @@ def test_bundle_on_real_pair_recovers_pose_and_depth(pair, plain_tracks):
     inverse depth: 0.33 deg is 0.030 / m against 0.1-0.3 / m)."""
     a, b, *_ = plain_tracks
     disparity_px, calibration = pair[2], pair[3]
-    bundle = SlidingWindowBundle(calibration.K, T_BODY_CAMERA, np.eye(4), BundleConfig(lm_max_iterations=50))
+    bundle = SlidingWindowBundle(calibration.K, T_BODY_CAMERA, np.eye(4), CONVERGED)
     assert bundle.add_keyframe(0, a.ids, a.px_undistorted, 0.0) == "first"
     assert bundle.add_keyframe(1, b.ids[b.inlier], b.px_undistorted[b.inlier], BASELINE_M) == "two_view"
     _, T = bundle.keyframe_poses()
@@ -172,7 +174,7 @@ def test_bundle_recovers_a_real_turn(pair, yaw_deg):
     turned = cv2.warpPerspective(right, H, (right.shape[1], right.shape[0]), flags=cv2.INTER_LINEAR)
     a, b, *_ = tracked((left, turned, None, calibration))
     assert b.status == "ok"
-    bundle = SlidingWindowBundle(K, T_BODY_CAMERA, np.eye(4), BundleConfig(lm_max_iterations=50))
+    bundle = SlidingWindowBundle(K, T_BODY_CAMERA, np.eye(4), CONVERGED)
     bundle.add_keyframe(0, a.ids, a.px_undistorted, 0.0)
     assert bundle.add_keyframe(1, b.ids[b.inlier], b.px_undistorted[b.inlier], BASELINE_M) == "two_view"
     _, T = bundle.keyframe_poses()
