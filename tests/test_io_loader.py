@@ -94,6 +94,20 @@ def test_valid_drive_loads_as_written(spec):
     np.testing.assert_array_equal(cam.calibration.T_body_camera, spec.toml["camera"]["T_body_camera"])
 
 
+def test_a_loaded_drive_cannot_be_changed(spec):
+    """The containers are frozen dataclasses and their arrays are read-only: a method that wrote into
+    a stream would change what every later method reads."""
+    drive = load_drive(spec.root)
+    streams = (drive.gnss, drive.ephemerides, drive.can, drive.camera, drive.reference)
+    arrays = [v for s in streams for v in vars(s).values() if isinstance(v, np.ndarray)]
+    arrays.append(drive.antenna_lever_arm_m)
+    assert len(arrays) >= 30 and not any(a.flags.writeable for a in arrays)
+    with pytest.raises(ValueError, match="read-only"):
+        drive.can.wheel_speed_mps[0] = 0.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        drive.can.wheel_speed_mps = np.zeros(3)
+
+
 def test_reference_origin_defaults_to_first_row(spec):
     drive = load_drive(spec.root)
     assert drive.extra["origin_source"] == "reference.csv"

@@ -8,7 +8,7 @@ calls it once, and so may anyone who builds a container by hand.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -300,6 +300,27 @@ class Origin:
     lat_deg: float
     lon_deg: float
     height_m: float
+
+
+def freeze_arrays(obj) -> None:
+    """Make every numpy array a container holds read-only, walking nested containers, dicts, lists and
+    tuples. The dataclasses are frozen; this freezes their contents too, so that no method can change
+    a stream that another method reads after it. The loader calls it on every drive it returns."""
+    seen: set[int] = set()
+    pending = [obj]
+    while pending:
+        item = pending.pop()
+        if id(item) in seen:
+            continue
+        seen.add(id(item))
+        if isinstance(item, np.ndarray):
+            item.flags.writeable = False
+        elif is_dataclass(item) and not isinstance(item, type):
+            pending.extend(getattr(item, f.name) for f in fields(item))
+        elif isinstance(item, dict):
+            pending.extend(item.values())
+        elif isinstance(item, (list, tuple)):
+            pending.extend(item)
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from dr_fg.io.containers import (
     Origin,
     Reference,
     check_time,
+    freeze_arrays,
 )
 from dr_fg.io.images import require_files
 from dr_fg.io.tables import FIRST_DATA_ROW, read_csv
@@ -265,4 +266,5 @@ def load_drive(path: str | Path, *, verify_images: bool = False, use_cache: bool
             _check_overlap(stream.t_s, obs, stream.source)
     if verify_images and camera is not None:
         check_images(camera)
+    freeze_arrays(drive)
     return drive
