@@ -14,7 +14,15 @@ uv="$work/tool/bin/uv"
 # uv resolves the direct dependencies (pyproject.toml, dev extra included) to their lowest versions
 VIRTUAL_ENV="$work/env" "$uv" pip install --quiet --resolution lowest-direct -e ".[dev]"
 echo "lowest direct versions:"
-VIRTUAL_ENV="$work/env" "$uv" pip list --format freeze |
-    grep -i -E '^(gtsam|numpy|scipy|opencv-python-headless|georinex|hatanaka|pymap3d|rerun-sdk|pydantic|typer|rich|matplotlib|platformdirs|tomli-w|pytest|pytest-xdist|hypothesis|evo|nbclient|nbformat|ipykernel|scikit-image|ruff)=='
+"$work/env/bin/python" - <<'PY'
+import re
+import tomllib
+from importlib.metadata import version
+
+project = tomllib.load(open("pyproject.toml", "rb"))["project"]
+for requirement in project["dependencies"] + project["optional-dependencies"]["dev"]:
+    name = re.match(r"[A-Za-z0-9_.-]+", requirement).group(0)
+    print(f"  {name}=={version(name)}")
+PY
 # the editable install leaves the checkout's own .venv alone; the suite runs from this venv
 PATH="$work/env/bin:$PATH" VIRTUAL_ENV="$work/env" pytest "$@"

@@ -66,19 +66,19 @@ def _filter(t_s, z_rad, var_rad2, segment, turn_rad, q, a, scale, outlier_span_r
     x_pri, p_pri, x_post, p_post = (np.empty((rows, m)) for _ in range(4))
     inlier = np.ones((rows, m), dtype=bool)
     x, p, loglik = np.zeros(m), np.full(m, DIFFUSE_RAD2), np.zeros(m)
-    for i in range(n):
-        linked = i > 0 and segment[i] == segment[i - 1]
-        if not linked:
-            x, p = np.zeros(m), np.full(m, DIFFUSE_RAD2)  # a stretch's start: the offset is unknown
-        else:
-            p = p + q * (t_s[i] - t_s[i - 1]) + a * (turn_rad[i] - turn_rad[i - 1]) ** 2
-        r = i if history else 0
-        x_pri[r], p_pri[r], inlier[r] = x, p, True
-        s = p + scale * var_rad2[i]
-        nu = z_rad[i] - x
-        # Far in the tail the density underflows to 0, a zero likelihood (log -inf) for that triple, as
-        # meant; a caller's numpy error state (np.seterr(all="raise")) must not make that an exception.
-        with np.errstate(under="ignore", divide="ignore"):
+    # Far in the tail a density underflows to 0, a zero likelihood (log -inf) for that triple, as meant;
+    # a caller's numpy error state (np.seterr(all="raise")) must not make that an exception.
+    with np.errstate(under="ignore", divide="ignore"):
+        for i in range(n):
+            linked = i > 0 and segment[i] == segment[i - 1]
+            if not linked:
+                x, p = np.zeros(m), np.full(m, DIFFUSE_RAD2)  # a stretch's start: the offset is unknown
+            else:
+                p = p + q * (t_s[i] - t_s[i - 1]) + a * (turn_rad[i] - turn_rad[i - 1]) ** 2
+            r = i if history else 0
+            x_pri[r], p_pri[r], inlier[r] = x, p, True
+            s = p + scale * var_rad2[i]
+            nu = z_rad[i] - x
             density = np.exp(-0.5 * nu * nu / s) / np.sqrt(2.0 * np.pi * s)
             if outlier_span_rad is not None and linked:  # a stretch's first measurement initialises it
                 spread = OUTLIER_SHARE / outlier_span_rad
@@ -86,9 +86,9 @@ def _filter(t_s, z_rad, var_rad2, segment, turn_rad, q, a, scale, outlier_span_r
                 loglik += np.log((1.0 - OUTLIER_SHARE) * density + spread)
             elif linked:
                 loglik += np.log(density)
-        k = np.where(inlier[r], p / s, 0.0)
-        x, p = x + k * nu, (1.0 - k) * p
-        x_post[r], p_post[r] = x, p
+            k = np.where(inlier[r], p / s, 0.0)
+            x, p = x + k * nu, (1.0 - k) * p
+            x_post[r], p_post[r] = x, p
     return x_pri, p_pri, x_post, p_post, inlier, loglik
 
 
