@@ -664,7 +664,9 @@ class Pipeline:
     def estimate(self, drive: Drive) -> tuple[RunContext, dict[str, staged.MethodResult], dict]:
         """GNSS products, CAN checks, the configured methods (``all`` resolved against the drive, which
         leaves ``self.config`` naming the methods run) and their evaluation on a loaded drive, with no
-        file I/O: the run's context, each method's result and the metrics ``metrics.json`` holds."""
+        file I/O: the run's context, each method's result and the metrics ``metrics.json`` holds.
+        A drive built by hand is checked as the loader checks one (:meth:`Drive.check`)."""
+        drive.check()
         gnss = self._timed(
             "gnss",
             lambda: gnss_products(

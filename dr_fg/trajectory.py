@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from dr_fg.checks import check_time
 from dr_fg.errors import DataError
 from dr_fg.frames import rot_zyx, yaw_pitch_roll
 
@@ -49,24 +50,16 @@ class Trajectory:
     def check(self) -> None:
         """Raise :class:`DataError` unless shapes agree, values are finite, times strictly increase and
         every rotation is orthonormal with determinant +1."""
-        n = self.t_s.shape[0] if self.t_s.ndim == 1 else -1
-        if n < 1:
-            raise DataError(f"trajectory times must be a non-empty 1-D array, got shape {self.t_s.shape}")
+        check_time(self.t_s, None, "trajectory times", first_row=None)
+        n = self.t_s.shape[0]
         if self.p_enu_m.shape != (n, 3) or self.R_enu_body.shape != (n, 3, 3):
             raise DataError(
                 f"trajectory shapes disagree: t {self.t_s.shape}, p {self.p_enu_m.shape}, "
                 f"R {self.R_enu_body.shape}"
             )
-        finite = (
-            np.isfinite(self.t_s)
-            & np.isfinite(self.p_enu_m).all(1)
-            & np.isfinite(self.R_enu_body).all((1, 2))
-        )
+        finite = np.isfinite(self.p_enu_m).all(1) & np.isfinite(self.R_enu_body).all((1, 2))
         if not finite.all():
             raise DataError("trajectory pose is not finite", epoch=int(np.flatnonzero(~finite)[0]))
-        bad = np.flatnonzero(np.diff(self.t_s) <= 0)
-        if bad.size:
-            raise DataError("trajectory times do not increase", epoch=int(bad[0]) + 1)
         RtR = np.einsum("nji,njk->nik", self.R_enu_body, self.R_enu_body)
         ortho_err = np.abs(RtR - np.eye(3)).max((1, 2))
         det = np.linalg.det(self.R_enu_body)

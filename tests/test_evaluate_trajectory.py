@@ -54,7 +54,7 @@ def test_level_trajectory_round_trips_yaw_and_path_length():
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        (lambda t, p, R: (t[::-1].copy(), p, R), "do not increase"),
+        (lambda t, p, R: (t[::-1].copy(), p, R), "does not increase"),
         (lambda t, p, R: (t, p[:-1], R), "shapes disagree"),
         (lambda t, p, R: (t, np.where(np.arange(4)[:, None] == 2, np.nan, p), R), "not finite"),
         (lambda t, p, R: (t, p, R * np.array([1.0, 1.0, -1.0])), "not a rotation"),

@@ -93,7 +93,7 @@ def test_gyro_scale_correction_scales_the_bias_corrected_rate():
 
 def test_bad_can_raises():
     t = np.arange(5.0)
-    with pytest.raises(DataError, match="do not increase"):
+    with pytest.raises(DataError, match="does not increase"):
         dead_reckon(t[::-1].copy(), np.ones(5), np.zeros(5), p0_enu_m=(0, 0), yaw0_rad=0.0)
     with pytest.raises(DataError, match="not finite"):
         dead_reckon(t, np.array([1.0, np.nan, 1.0, 1.0, 1.0]), np.zeros(5), p0_enu_m=(0, 0), yaw0_rad=0.0)

@@ -148,7 +148,7 @@ def test_the_likelihood_needs_three_linked_measurements():
         (([0.0, 1.0], [0.0, 0.1], [1e-4]), "1-D of one length"),
         (([0.0, 1.0], [0.0, np.nan], [1e-4, 1e-4]), "not finite"),
         (([0.0, 1.0], [0.0, 0.1], [1e-4, 0.0]), "not positive"),
-        (([1.0, 0.0], [0.0, 0.1], [1e-4, 1e-4]), "must not decrease"),
+        (([1.0, 0.0], [0.0, 0.1], [1e-4, 1e-4]), r"time decreases \(1.0 then 0.0\)"),
     ],
 )
 def test_bad_input_is_refused(args, match):

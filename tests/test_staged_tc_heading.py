@@ -556,7 +556,7 @@ def test_bad_inputs_and_settings_raise():
     args = g.inputs(g.true_speed_mps, g.true_yaw_rad)
     with pytest.raises(DataError, match="los_enu"):
         tc_heading(**{**args, "los_enu": args["los_enu"][:, :3]})
-    with pytest.raises(DataError, match="increasing"):
+    with pytest.raises(DataError, match="epoch times: time does not increase"):
         tc_heading(**{**args, "t_gps_s": args["t_gps_s"][::-1].copy()})
     with pytest.raises(ConfigError, match="window_s"):
         TcHeadingConfig(window_s=-1.0)

@@ -104,7 +104,7 @@ def test_bad_inputs_are_refused(windows):
         refine_wheel_scale(t, scale, tc_t, eps, accepted.astype(int), min_windows=5)
     back = tc_t.copy()
     back[9] = back[8]
-    with pytest.raises(DataError, match="times do not increase"):
+    with pytest.raises(DataError, match="time does not increase"):
         refine_wheel_scale(t, scale, back, eps, accepted, min_windows=5)
     with pytest.raises(DataError, match="at least 1"):
         refine_wheel_scale(t, scale, tc_t, eps, accepted, min_windows=0)

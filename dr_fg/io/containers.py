@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dr_fg.checks import check_time, require_float64, require_integer
 from dr_fg.errors import DataError
 
 # Ephemeris fields in IS-GPS-200 naming, each an array over ephemeris records.
@@ -41,33 +42,13 @@ EPHEMERIS_FIELDS = (
     "health",
     "iode",
 )
-
-
-def check_time(t_s: np.ndarray, path: Path | None, what: str, first_row: int = 2) -> None:
-    """Raise unless ``t_s`` is a finite, strictly increasing 1-D array.
-
-    ``first_row`` is the file row of element 0 (2 for a CSV with one header line), so the error can name
-    the offending row.
-    """
-    t_s = np.asarray(t_s)
-    if t_s.ndim != 1 or t_s.size == 0:
-        raise DataError(f"{what}: expected a non-empty 1-D time column, got shape {t_s.shape}", path)
-    bad = np.flatnonzero(~np.isfinite(t_s))
-    if bad.size:
-        raise DataError(f"{what}: time is not finite", path, row=int(bad[0]) + first_row)
-    bad = np.flatnonzero(np.diff(t_s) <= 0)
-    if bad.size:
-        i = int(bad[0]) + 1
-        raise DataError(
-            f"{what}: time does not increase ({float(t_s[i - 1])!r} then {float(t_s[i])!r})",
-            path,
-            row=i + first_row,
-        )
+INTEGER_EPHEMERIS_FIELDS = ("health", "iode")
 
 
 def check_finite(name: str, values: np.ndarray, n: int, path: Path | None, first_row: int = 2) -> None:
-    """Raise unless ``values`` has ``n`` rows and every entry is finite."""
+    """Raise unless ``values`` is float64 with ``n`` rows and every entry is finite."""
     values = np.asarray(values)
+    require_float64(f"column {name!r}", values, path)
     if values.shape[:1] != (n,):
         raise DataError(f"column {name!r} has {values.shape[:1]} rows, expected {n}", path)
     bad = ~np.isfinite(values)
@@ -104,9 +85,11 @@ class GnssObservations:
     source: Path | None = None
 
     def check(self) -> None:
-        check_time(self.t_gps_s, self.source, "observation epochs")
+        check_time(self.t_gps_s, self.source, "observation epochs", first_row=None)
+        require_integer("prn", self.prn, self.source)
         shape = (self.t_gps_s.size, self.prn.size)
         for name in ("pseudorange_m", "doppler_hz", "cn0_dbhz"):
+            require_float64(name, getattr(self, name), self.source)
             if getattr(self, name).shape != shape:
                 raise DataError(
                     f"{name} has shape {getattr(self, name).shape}, expected {shape}", self.source
@@ -158,8 +141,11 @@ class Ephemerides:
         n = self.prn.size
         if n == 0:
             raise DataError("no GPS ephemeris records in the navigation file", self.source)
+        require_integer("ephemeris field 'prn'", self.prn, self.source)
         for name in EPHEMERIS_FIELDS:
             values = np.asarray(getattr(self, name))
+            check_dtype = require_integer if name in INTEGER_EPHEMERIS_FIELDS else require_float64
+            check_dtype(f"ephemeris field {name!r}", values, self.source)
             if values.shape != (n,):
                 raise DataError(
                     f"ephemeris field {name!r} has shape {values.shape}, expected ({n},)", self.source
@@ -342,3 +328,7 @@ class Drive:
         for part in (self.gnss, self.ephemerides, self.can, self.camera, self.reference):
             if part is not None:
                 part.check()
+        require_float64("antenna_lever_arm_m", self.antenna_lever_arm_m, self.path)
+        lever = self.antenna_lever_arm_m
+        if lever.shape != (3,) or not np.isfinite(lever).all():
+            raise DataError(f"antenna_lever_arm_m must be 3 finite numbers, got {lever}", self.path)

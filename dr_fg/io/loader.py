@@ -13,6 +13,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 import pymap3d
 
+from dr_fg.checks import check_time
 from dr_fg.errors import DataError
 from dr_fg.frames import lla_to_enu
 from dr_fg.gnss.time import calendar
@@ -26,7 +27,6 @@ from dr_fg.io.containers import (
     GnssObservations,
     Origin,
     Reference,
-    check_time,
     freeze_arrays,
 )
 from dr_fg.io.images import require_files

@@ -14,25 +14,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from dr_fg.checks import as_float64, as_times
 from dr_fg.errors import DataError
 from dr_fg.trajectory import Trajectory
 
 
-def _check_series(t_s: np.ndarray, values: dict[str, np.ndarray]) -> None:
-    if t_s.ndim != 1 or t_s.size < 2:
-        raise DataError(f"CAN times must be a 1-D array of at least 2 samples, got shape {t_s.shape}")
-    bad = np.flatnonzero(~np.isfinite(t_s))
-    if bad.size:
-        raise DataError("CAN time is not finite", epoch=int(bad[0]))
-    bad = np.flatnonzero(np.diff(t_s) <= 0)
-    if bad.size:
-        raise DataError("CAN times do not increase", epoch=int(bad[0]) + 1)
+def _check_series(t_s, values: dict[str, np.ndarray]) -> np.ndarray:
+    """The CAN times as float64 (:func:`~dr_fg.checks.as_times`); DataError unless every series has
+    their shape and is finite."""
+    t_s = as_times("CAN times", t_s, min_size=2)
     for name, v in values.items():
         if v.shape != t_s.shape:
             raise DataError(f"{name} has shape {v.shape}, expected {t_s.shape}")
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
             raise DataError(f"{name} is not finite", epoch=int(bad[0]))
+    return t_s
 
 
 def integrate_yaw_rate(t_s, yaw_rate_radps) -> np.ndarray:
@@ -43,9 +40,8 @@ def integrate_yaw_rate(t_s, yaw_rate_radps) -> np.ndarray:
     t_s : (N,) strictly increasing sample times, s.
     yaw_rate_radps : (N,) yaw rate about ENU up (counter-clockwise), rad/s.
     """
-    t = np.asarray(t_s, dtype=float)
     w = np.asarray(yaw_rate_radps, dtype=float)
-    _check_series(t, {"yaw_rate_radps": w})
+    t = _check_series(t_s, {"yaw_rate_radps": w})
     return np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
 
 
@@ -70,9 +66,9 @@ def gyro_heading_at(
     scalar or (N,) at ``t_s``) before integration; the heading is linear between samples. Query times
     outside ``[t_s[0], t_s[-1]]`` give NaN.
     """
-    t = np.asarray(t_s, dtype=float)
+    t = as_times("CAN times", t_s, min_size=2)
     heading = integrate_yaw_rate(t, calibrated_yaw_rate(yaw_rate_radps, bias_radps, gyro_scale_correction))
-    tq = np.asarray(t_query_s, dtype=float)
+    tq = as_float64("query times", t_query_s)
     out = np.interp(tq, t, heading)
     return np.where((tq >= t[0]) & (tq <= t[-1]), out, np.nan)
 
@@ -107,10 +103,9 @@ def dead_reckon(
     -------
     Trajectory at ``t_s`` with zero roll and pitch.
     """
-    t = np.asarray(t_s, dtype=float)
     v = np.asarray(wheel_speed_mps, dtype=float) * np.asarray(scale, dtype=float)
     w = calibrated_yaw_rate(yaw_rate_radps, bias_radps, gyro_scale_correction, standstill=standstill)
-    _check_series(t, {"wheel_speed_mps * scale": v, "calibrated yaw rate": w})
+    t = _check_series(t_s, {"wheel_speed_mps * scale": v, "calibrated yaw rate": w})
     p0 = np.asarray(p0_enu_m, dtype=float).ravel()
     if p0.size not in (2, 3) or not np.isfinite(p0).all() or not np.isfinite(yaw0_rad):
         raise DataError(f"initial pose must be a finite 2-D or 3-D position and a yaw, got {p0}, {yaw0_rad}")

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dr_fg.checks import as_times
 from dr_fg.errors import DataError
 
 WALK_GRID_RAD2PS = np.logspace(-12.0, -2.0, 41)
@@ -93,7 +94,8 @@ def _filter(t_s, z_rad, var_rad2, segment, turn_rad, q, a, scale, outlier_span_r
 
 
 def _check(t_s, z_rad, var_rad2, segment, turn_rad):
-    t, z, r = (np.asarray(x, dtype=float) for x in (t_s, z_rad, var_rad2))
+    t = as_times("offset smoother", t_s, min_size=0, order="non-decreasing")
+    z, r = (np.asarray(x, dtype=float) for x in (z_rad, var_rad2))
     seg = np.zeros(t.shape, dtype=int) if segment is None else np.asarray(segment)
     turn = np.zeros(t.shape) if turn_rad is None else np.asarray(turn_rad, dtype=float)
     if not (t.ndim == 1 and all(x.shape == t.shape for x in (z, r, seg, turn))):
@@ -101,15 +103,14 @@ def _check(t_s, z_rad, var_rad2, segment, turn_rad):
             f"offset smoother: times {t.shape}, offsets {z.shape}, variances {r.shape}, segments "
             f"{seg.shape} and turned angles {turn.shape} must be 1-D of one length"
         )
-    bad = np.flatnonzero(~(np.isfinite(t) & np.isfinite(z) & np.isfinite(r) & (r > 0) & np.isfinite(turn)))
+    bad = np.flatnonzero(~(np.isfinite(z) & np.isfinite(r) & (r > 0) & np.isfinite(turn)))
     if bad.size:
         raise DataError(
-            "offset smoother: a time, offset, variance or turned angle is not finite (or the variance not "
-            "positive)",
+            "offset smoother: an offset, variance or turned angle is not finite (or a variance not positive)",
             epoch=int(bad[0]),
         )
-    if np.any(np.diff(t) < 0) or np.any(np.diff(seg) < 0):
-        raise DataError("offset smoother: times and segments must not decrease")
+    if np.any(np.diff(seg) < 0):
+        raise DataError("offset smoother: segments must not decrease")
     return t, z, r, seg, turn
 
 

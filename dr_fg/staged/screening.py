@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dr_fg.checks import as_times
 from dr_fg.errors import DataError
 
 LATE_SHARE = 0.25
@@ -90,18 +91,12 @@ class ScreenedFit:
 
 
 def as_series(name: str, t_s, values) -> tuple[np.ndarray, np.ndarray]:
-    """Times and values as float arrays; DataError unless 1-D, of one length, times finite and
-    increasing."""
-    t = np.asarray(t_s, dtype=float)
+    """Times and values as float64 arrays; DataError unless 1-D, of one length, times finite and
+    increasing (:func:`~dr_fg.checks.as_times`)."""
+    t = as_times(name, t_s, min_size=0)
     v = np.asarray(values, dtype=float)
-    if t.ndim != 1 or v.shape != t.shape:
+    if v.shape != t.shape:
         raise DataError(f"{name}: times {t.shape} and values {v.shape} must be 1-D of the same length")
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        raise DataError(f"{name}: time is not finite", epoch=int(bad[0]))
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        raise DataError(f"{name}: times do not increase", epoch=int(bad[0]) + 1)
     return t, v
 
 

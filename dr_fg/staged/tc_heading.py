@@ -92,6 +92,7 @@ from pydantic import Field, model_validator
 from scipy.stats import chi2 as chi2_dist
 
 from dr_fg.antenna import antenna_motion
+from dr_fg.checks import as_times
 from dr_fg.errors import DataError, EstimationError
 from dr_fg.frames import wrap_angle
 from dr_fg.gnss.cn0_template import Cn0Template, learn_los_cn0_template
@@ -265,11 +266,6 @@ class TcHeadingResult:
 
 
 def _check_inputs(t: np.ndarray, arrays: dict[str, np.ndarray]) -> None:
-    if t.ndim != 1 or t.size == 0:
-        raise DataError(f"epoch times must be a non-empty 1-D array, got shape {t.shape}")
-    bad = np.flatnonzero(~np.isfinite(t) | np.concatenate([[False], np.diff(t) <= 0]))
-    if bad.size:
-        raise DataError("epoch times are not finite and strictly increasing", epoch=int(bad[0]))
     E = t.size
     S = arrays["prr_mps"].shape[1] if arrays["prr_mps"].ndim == 2 else -1
     if S == 0:
@@ -502,7 +498,7 @@ def tc_heading(
     TcHeadingResult (per-epoch arrays).
     """
     cfg = config or TcHeadingConfig()
-    t = np.asarray(t_gps_s, dtype=float)
+    t = as_times("epoch times", t_gps_s)
     arrays = {
         k: np.asarray(v, dtype=float)
         for k, v in {

@@ -25,9 +25,10 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from dr_fg.checks import as_times
 from dr_fg.errors import DataError
 from dr_fg.frames import rot_zyx
-from dr_fg.io.containers import CameraCalibration, check_finite, check_time
+from dr_fg.io.containers import CameraCalibration, check_finite
 from dr_fg.vo import geometry
 from dr_fg.vo.bundle import SlidingWindowBundle, propagate
 from dr_fg.vo.config import VoConfig
@@ -92,9 +93,8 @@ def wheel_distance_at(t_s: np.ndarray, wheel_t_s: np.ndarray, wheel_speed_mps: n
     The speed is integrated by the trapezoidal rule and the cumulative distance interpolated linearly.
     Raises DataError when a time in ``t_s`` lies outside the wheel-speed time span.
     """
-    wheel_t_s = np.asarray(wheel_t_s, dtype=float)
+    wheel_t_s = as_times("wheel speed time", wheel_t_s)
     wheel_speed_mps = np.asarray(wheel_speed_mps, dtype=float)
-    check_time(wheel_t_s, None, "wheel speed time")
     check_finite("wheel_speed_mps", wheel_speed_mps, wheel_t_s.size, None)
     outside = np.flatnonzero((t_s < wheel_t_s[0]) | (t_s > wheel_t_s[-1]))
     if outside.size:
@@ -215,11 +215,11 @@ def run_vo(
     """
     config = config or VoConfig()
     cal = frames.calibration
-    t_s = np.asarray(frames.t_s, dtype=float)
+    source = getattr(frames, "source", None)
+    t_s = as_times("camera frame times", frames.t_s, path=source)
     n = len(frames)
     if n == 0 or t_s.size != n:
-        raise DataError(f"{n} camera frames with {t_s.size} frame times", getattr(frames, "source", None))
-    check_time(t_s, getattr(frames, "source", None), "camera frame times")
+        raise DataError(f"{n} camera frames with {t_s.size} frame times", source)
     s_m = wheel_distance_at(t_s, wheel_t_s, wheel_speed_mps)
     T0 = _initial_pose(initial_R_enu_body, initial_p_enu_m)
     T_body_camera = np.asarray(cal.T_body_camera, dtype=float)
