@@ -129,3 +129,21 @@ def test_array_functions_refuse_float32_gps_seconds():
         5.0 * (GPS_S[-1] - GPS_S[0])
     )
     Trajectory.from_yaw(GPS_S, np.zeros((GPS_S.size, 2)), rate).check()
+
+
+@pytest.mark.parametrize(
+    ("change", "fragment"),
+    [
+        ({"fx": -30.0}, "key 'fx': Input should be greater than 0"),
+        ({"cx": 40.0}, "principal point (40.0, 12.0) lies outside the 32x24 image"),
+        ({"distortion": np.zeros(4)}, "key 'distortion': List should have at least 5 items"),
+        ({"T_body_camera": np.eye(4)[[1, 0, 2, 3]]}, "key 'T_body_camera': rotation block is not a proper"),
+    ],
+)
+def test_a_calibration_built_by_hand_is_checked_as_dataset_toml_is(drive, change, fragment):
+    cal = drive.camera.calibration
+    drive.camera.check()
+    bad = dataclasses.replace(drive.camera, calibration=dataclasses.replace(cal, **change))
+    with pytest.raises(DataError) as info:
+        bad.check()
+    expect_data_error(info, drive.camera.source, f"camera calibration: {fragment}")

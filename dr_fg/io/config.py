@@ -134,6 +134,28 @@ def _describe(error: dict) -> str:
     return f"{where}: {msg} (got {got if len(got) <= 60 else got[:57] + '...'})"
 
 
+def check_calibration(calibration: CameraCalibration, source: Path | None = None) -> None:
+    """Raise :class:`DataError` unless a calibration passes the checks that ``dataset.toml``'s
+    ``[camera]`` does: positive size and focal lengths, the principal point inside the image, five
+    distortion coefficients and a rigid ``T_body_camera``. For a calibration built in code; the loader
+    validates the file itself."""
+
+    def plain(x):  # numpy scalars as Python numbers: the strict schema takes what TOML gives
+        return x.item() if isinstance(x, np.generic) else x
+
+    raw = {
+        "model": "pinhole-radtan",
+        **{k: plain(getattr(calibration, k)) for k in ("width", "height", "fx", "fy", "cx", "cy")},
+        "distortion": np.asarray(calibration.distortion).tolist(),
+        "T_body_camera": np.asarray(calibration.T_body_camera).tolist(),
+    }
+    try:
+        CameraConfig.model_validate(raw)
+    except ValidationError as exc:
+        faults = "; ".join(_describe(e).removeprefix("file: ") for e in exc.errors())
+        raise DataError(f"camera calibration: {faults}", source) from None
+
+
 def read_dataset_toml(path: str | Path) -> DatasetConfig:
     """Read and validate ``dataset.toml``.
 

@@ -235,9 +235,12 @@ class CameraFrames:
     source: Path | None = None
 
     def check(self) -> None:
+        from dr_fg.io.config import check_calibration  # the schema module imports this one
+
         check_time(self.t_s, self.source, "camera/frames.csv t")
         if len(self.files) != self.t_s.size:
             raise DataError(f"{len(self.files)} files for {self.t_s.size} frame times", self.source)
+        check_calibration(self.calibration, self.source)
 
     def image(self, i: int) -> np.ndarray:
         """Frame ``i`` as an 8-bit grayscale array (H, W)."""
