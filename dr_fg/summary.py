@@ -25,12 +25,20 @@ def _gaps(gaps: np.ndarray, threshold_s: float, t0: float) -> str:
     )
 
 
+def _not_read(counts: dict[str, int]) -> str:
+    """The observation file's satellite records left unread, by system, or 'none'."""
+    if not counts:
+        return "none (every record is GPS with L1 C/A)"
+    listed = ", ".join(f"{what} {n}" for what, n in counts.items())
+    return f"{listed} (dr-fg reads GPS L1 C/A only)"
+
+
 def summarize_drive(drive: Drive) -> dict[str, str]:
     """Key figures of a drive as display strings, in a stable order.
 
     Returns duration (s), the rate of every stream (Hz), GPS satellites with Doppler per epoch
-    (min / median / max), the CAN log's gaps, camera frames and the reference path length (m,
-    horizontal ENU).
+    (min / median / max), the observation records not read (other systems), the CAN log's gaps,
+    camera frames and the reference path length (m, horizontal ENU).
     """
     t0 = min(drive.gnss.t_gps_s[0], drive.can.t_s[0])
     t1 = max(drive.gnss.t_gps_s[-1], drive.can.t_s[-1])
@@ -43,6 +51,7 @@ def summarize_drive(drive: Drive) -> dict[str, str]:
         "duration": f"{t1 - t0:.1f} s",
         "gnss epochs": f"{drive.gnss.n_epochs} at {_rate_hz(drive.gnss.t_gps_s):.2f} Hz",
         "gps satellites/epoch": f"min {n_sat.min()}, median {np.median(n_sat):g}, max {n_sat.max()}",
+        "records not read": _not_read(drive.gnss.records_not_read),
         "ephemeris records": f"{eph.n_records} for {np.unique(eph.prn).size} satellites",
         "can samples": f"{drive.can.t_s.size} at {_rate_hz(drive.can.t_s):.2f} Hz",
         "can gaps": _gaps(drive.can.gaps(), drive.can.gap_threshold_s(), t0),

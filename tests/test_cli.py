@@ -60,8 +60,30 @@ def test_info_lists_the_streams(tmp_path):
     length = np.sum(np.linalg.norm(np.diff(ref_xy, axis=0), axis=1))
     assert info["reference"].endswith(f"path {length:.1f} m")
     assert info["can gaps"] == "none longer than 0.10 s"
+    assert info["records not read"] == "none (every record is GPS with L1 C/A)"
     # no epoch of this drive has four pseudoranges: nothing to judge the CAN log against
     assert info["can vs doppler"].startswith("not checked: ") and "4 pseudoranges" in info["can vs doppler"]
+
+
+def test_info_counts_the_records_of_other_systems(tmp_path):
+    """A Galileo record beside the GPS ones in every epoch: the drive loads as before, and info says
+    how many records it did not read and why."""
+    make_drive(tmp_path / "drive")
+    obs = tmp_path / "drive" / "gnss" / "obs.rnx"
+    out = []
+    for line in obs.read_text().splitlines():
+        if line.startswith("END OF HEADER", 60):
+            out.append(f"{'E    2 C1C D1C':<60}SYS / # / OBS TYPES")
+        if line.startswith(">"):
+            line = line[:32] + f"{int(line[32:35]) + 1:3d}" + line[35:]
+            out += [line, "E11  24000000.000         100.000"]
+            continue
+        out.append(line)
+    obs.write_text("\n".join(out) + "\n")
+    res = dr_fg("info", str(tmp_path / "drive"), tmp_path=tmp_path)
+    assert res.returncode == 0, res.stderr
+    line = next(x for x in res.stdout.splitlines() if x.startswith("records not read"))
+    assert line.split(None, 3)[3] == "Galileo 10 (dr-fg reads GPS L1 C/A only)", line
 
 
 def test_info_stops_on_a_negated_yaw_rate(tmp_path):

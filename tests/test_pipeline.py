@@ -312,3 +312,13 @@ def test_the_c_n0_template_leaves_out_the_reflected_signals_and_the_run_counts_t
     kept = read_results(run.out_dir).gnss.tc_cn0_excluded
     assert kept.sum() == counted["n_signals_excluded"] and not (kept & ~reflected).any()
     assert "tc_cn0" not in Pipeline(drive, RunConfig.build(methods=("imu+gps-tc",))).estimate(loaded)[2]
+
+
+def test_the_run_reports_the_observation_records_it_did_not_read(open_sky, open_sky_run):
+    assert open_sky_run.metrics["gnss_records_not_read"] == {}  # the simulator writes GPS L1 only
+    drive = load_drive(open_sky)
+    counts = {"Galileo": 1200, "GPS without L1 C/A": 3}
+    other = replace(drive, gnss=replace(drive.gnss, records_not_read=counts))
+    _, _, metrics = Pipeline(open_sky, RunConfig.build(methods=("imu+gps-tc",))).estimate(other)
+    assert metrics["gnss_records_not_read"] == counts
+    assert metrics["methods"] == open_sky_run.metrics["methods"]  # the counts change nothing else

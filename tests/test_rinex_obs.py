@@ -77,8 +77,10 @@ def test_gzip_and_hatanaka_give_the_same_observations(esbc_obs, esbc_text, tmp_p
         _assert_same_obs(read_obs(path, use_cache=False), plain)
 
 
-def _rinex2_text(obs, n_epochs: int) -> str:
-    """A RINEX 2.11 rendering of the first epochs of ``obs`` (C1 D1 S1), for the georinex path."""
+def _rinex2_text(obs, n_epochs: int, glonass: int = 0) -> str:
+    """A RINEX 2.11 rendering of the first epochs of ``obs`` (C1 D1 S1), for the georinex path; with
+    ``glonass`` made-up GLONASS records in each epoch and, before the second epoch, an event epoch
+    (flag 4) of two comment lines."""
 
     def h(content: str, label: str) -> str:
         return f"{content:<60}{label}"
@@ -95,14 +97,17 @@ def _rinex2_text(obs, n_epochs: int) -> str:
     values = np.stack([obs.pseudorange_m, obs.doppler_hz, obs.cn0_dbhz], axis=-1)
     for e in range(n_epochs):
         cols = np.flatnonzero(np.isfinite(values[e]).any(axis=1))
-        sats = "".join(f"G{obs.prn[c]:2d}" for c in cols)
-        epoch = f" {yr[e] % 100:02d} {mo[e]:2d} {d[e]:2d} {hr[e]:2d} {mi[e]:2d}{s[e]:11.7f}  0{cols.size:3d}"
-        lines.append(epoch + sats[:36])
+        sats = "".join(f"G{obs.prn[c]:2d}" for c in cols) + "".join(f"R{k + 1:2d}" for k in range(glonass))
+        when = f" {yr[e] % 100:02d} {mo[e]:2d} {d[e]:2d} {hr[e]:2d} {mi[e]:2d}{s[e]:11.7f}"
+        if e == 1 and glonass:
+            lines += [f"{when}  4  2", h("an event epoch", "COMMENT"), h("of two lines", "COMMENT")]
+        lines.append(f"{when}  0{cols.size + glonass:3d}{sats[:36]}")
         lines += [" " * 32 + sats[k : k + 36] for k in range(36, len(sats), 36)]
         lines += [
             "".join(f"{v:14.3f}  " if np.isfinite(v) else " " * 16 for v in values[e, c]).rstrip()
             for c in cols
         ]
+        lines += [f"{2.1e7 + k:14.3f}  {-1000.0:14.3f}  {45.0:14.3f}" for k in range(glonass)]
     return "\n".join(lines) + "\n"
 
 
@@ -117,6 +122,41 @@ def test_rinex2_goes_through_georinex(esbc_obs, tmp_path):
     for name in ("pseudorange_m", "doppler_hz", "cn0_dbhz"):
         assert _same_values(getattr(v2, name), getattr(v3, name)[:6][:, cols]), name
     np.testing.assert_array_equal(v2.approx_position_ecef_m, ESBC_APPROX)
+    assert v2.records_not_read == {}
+
+
+def test_rinex2_counts_the_other_systems_records(esbc_obs, tmp_path):
+    """Five GLONASS records in each of 6 epochs, beside more than twelve GPS satellites (so the list
+    continues on a second line), and an event epoch between the first two: 30 records not read, and
+    the GPS values as without them."""
+    v3 = read_obs(esbc_obs, use_cache=False)
+    path = tmp_path / "esbc.20o"
+    path.write_text(_rinex2_text(v3, 6, glonass=5))
+    v2 = read_obs(path, use_cache=False)
+    assert v2.records_not_read == {"GLONASS": 30}
+    (tmp_path / "gps.20o").write_text(_rinex2_text(v3, 6))
+    _assert_same_obs(v2, read_obs(tmp_path / "gps.20o", use_cache=False))
+
+
+def test_the_records_not_read_are_counted_by_system(esbc_obs, esbc_text):
+    """Against an independent count: the system letters that begin the body's record lines, and the
+    GPS records in which georinex finds some observation but no L1 C/A value."""
+    body = esbc_text.split("END OF HEADER", 1)[1].splitlines()[1:]
+    letters = [line[0] for line in body if line and line[0] != ">"]
+    names = {"R": "GLONASS", "E": "Galileo", "C": "BeiDou", "S": "SBAS"}
+    expected = {names[c]: letters.count(c) for c in sorted(set(letters) - {"G"})}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = georinex.load(esbc_obs, use="G")
+    any_value = np.any([np.isfinite(ds[v].values) for v in ds.data_vars], axis=0)
+    l1 = np.any([np.isfinite(ds[v].values) for v in ("C1C", "D1C", "S1C")], axis=0)
+    assert any_value.sum() == letters.count("G")  # georinex sees every GPS record
+    expected["GPS without L1 C/A"] = int((any_value & ~l1).sum())
+    obs = read_obs(esbc_obs, use_cache=False)
+    assert obs.records_not_read == expected
+    assert sum(expected.values()) > 3000 and expected["GPS without L1 C/A"] >= 1
+    assert read_obs(esbc_obs).records_not_read == expected  # and the cache keeps them
+    assert read_obs(esbc_obs).records_not_read == expected
 
 
 def test_second_load_comes_from_the_cache(esbc_obs, tmp_path, monkeypatch):

@@ -73,6 +73,8 @@ class GnssObservations:
     doppler_hz : (E, S) D1C Doppler, Hz (positive for an approaching satellite).
     cn0_dbhz : (E, S) S1C carrier-to-noise density, dB-Hz.
     approx_position_ecef_m : (3,) header APPROX POSITION XYZ, or None (a moving receiver).
+    records_not_read : satellite records of the file that dr-fg does not read, by what they are
+        (``"Galileo"``, ``"GLONASS"``, ... and ``"GPS without L1 C/A"``): it reads GPS L1 C/A only.
     source : the observation file.
     """
 
@@ -82,6 +84,7 @@ class GnssObservations:
     doppler_hz: np.ndarray
     cn0_dbhz: np.ndarray
     approx_position_ecef_m: np.ndarray | None = None
+    records_not_read: dict[str, int] = field(default_factory=dict)
     source: Path | None = None
 
     def check(self) -> None:

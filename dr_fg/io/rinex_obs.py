@@ -22,7 +22,20 @@ from dr_fg.io.cache import content_key, load_arrays, store_arrays
 from dr_fg.io.containers import GnssObservations
 
 # Bump when the parse result for the same bytes changes, so old cache entries are not reused.
-_CACHE_TAG = "rinex-obs-gps-l1/1"
+_CACHE_TAG = "rinex-obs-gps-l1/2"
+
+SYSTEM_NAMES = {
+    "G": "GPS",
+    "R": "GLONASS",
+    "E": "Galileo",
+    "C": "BeiDou",
+    "J": "QZSS",
+    "I": "NavIC",
+    "S": "SBAS",
+}
+"""RINEX satellite-system letters (RINEX 2: a blank letter is GPS)."""
+GPS_WITHOUT_L1 = "GPS without L1 C/A"
+"""The key of :attr:`GnssObservations.records_not_read` for GPS records that carry no L1 C/A value."""
 
 # RINEX 3 MARKER TYPE values of a platform that moves (RINEX 3.04 table 5).
 MOVING_MARKER_TYPES = frozenset(
@@ -182,6 +195,9 @@ def read_obs(path: str | Path, *, use_cache: bool = True) -> GnssObservations:
         doppler_hz=arrays["doppler_hz"],
         cn0_dbhz=arrays["cn0_dbhz"],
         approx_position_ecef_m=approx if approx.size else None,
+        records_not_read={
+            str(k): int(n) for k, n in zip(arrays["not_read_what"], arrays["not_read_count"], strict=True)
+        },
         source=path,
     )
     obs.check()
@@ -202,13 +218,17 @@ def _parse(data: bytes, path: Path) -> dict[str, np.ndarray]:
         what = "Doppler" if codes[1] in missing else "pseudorange"
         raise DataError(f"no GPS L1 {what} ({', '.join(missing)}) among the observation types", path)
     if major == 3:
-        t, prn, values = _parse_body_v3(
+        t, prn, values, letters = _parse_body_v3(
             data, header, [types.index(c) if c in types else -1 for c in codes], path
         )
     else:
         t, prn, values = _parse_with_georinex(data, codes, path)
+        letters = _v2_record_systems(data, header, path)
+    not_read = _records_not_read(letters, values)
     approx = header.approx_position_ecef_m
     return {
+        "not_read_what": np.array(list(not_read), dtype=str),
+        "not_read_count": np.array(list(not_read.values()), dtype=np.int64),
         "t_gps_s": t,
         "prn": prn,
         "pseudorange_m": values[0],
@@ -329,7 +349,8 @@ def _parse_body_v3(data: bytes, header: ObsHeader, cols: list[int], path: Path):
     within = np.arange(n_rec.sum()) - np.repeat(np.cumsum(n_rec) - n_rec, n_rec)
     rec_lines = np.repeat(ep_lines + 1, n_rec) + within
     rec_epoch = np.repeat(np.arange(data_ep.size), n_rec)
-    is_gps = body.buf[body.starts[rec_lines]] == ord("G")
+    letters = body.buf[body.starts[rec_lines]]
+    is_gps = letters == ord("G")
     g_lines, g_epoch = rec_lines[is_gps], rec_epoch[is_gps]
     prn_all = body.numbers(g_lines, 1, 2, int, path, "GPS satellite number")
     values = [
@@ -355,7 +376,52 @@ def _parse_body_v3(data: bytes, header: ObsHeader, cols: list[int], path: Path):
         grid = np.full((data_ep.size, prn.size), np.nan)
         grid[g_epoch, col] = v[keep]
         dense.append(grid)
-    return t, prn.astype(np.int64), dense
+    return t, prn.astype(np.int64), dense, letters
+
+
+def _records_not_read(letters: np.ndarray, values: list[np.ndarray]) -> dict[str, int]:
+    """Satellite records the reader leaves out, by system, from the system letter (uint8) of every
+    record of the data epochs and the dense GPS L1 values kept: other systems, and GPS records with no
+    L1 C/A value (the difference between the GPS records and the cells that hold a value)."""
+    systems, counts = np.unique(letters, return_counts=True)
+    out = {
+        SYSTEM_NAMES.get(chr(c), f"system {chr(c)!r}"): int(n)
+        for c, n in zip(systems, counts, strict=True)
+        if chr(c) != "G"
+    }
+    n_gps = int(counts[systems == ord("G")].sum())
+    without_l1 = n_gps - int(np.any([np.isfinite(v) for v in values], axis=0).sum())
+    if without_l1:
+        out[GPS_WITHOUT_L1] = without_l1
+    return out
+
+
+def _v2_record_systems(data: bytes, header: ObsHeader, path: Path) -> np.ndarray:
+    """The system letter (uint8; ``G`` for a blank one) of every satellite record in the data epochs
+    (flags 0 and 1) of a RINEX 2 body, from the epoch lines' satellite lists. Other epochs (events,
+    header records, cycle slips) are stepped over by their counts."""
+    lines = data[header.body_offset :].decode("ascii", errors="replace").splitlines()
+    per_record = -(-len(header.obs_types.get("*", ())) // 5)  # five observations per line
+    letters: list[str] = []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if not line.strip():
+            i += 1
+            continue
+        try:
+            flag, n = int(line[28:29] or "0"), int(line[29:32])
+        except ValueError:
+            raise DataError(f"unreadable epoch line {line!r}", path, row=header.n_lines + 1 + i) from None
+        if 2 <= flag <= 5:  # n header or event lines follow
+            i += 1 + n
+            continue
+        n_list_lines = -(-n // 12)
+        sats = "".join(lines[i + k][32:68] for k in range(n_list_lines) if i + k < len(lines))
+        if flag <= 1:
+            letters.extend(sats[3 * k].replace(" ", "G") for k in range(min(n, len(sats) // 3)))
+        i += n_list_lines + n * per_record
+    return np.frombuffer("".join(letters).encode("ascii"), dtype=np.uint8)
 
 
 def _reject_obs_type_changes(body: _Lines, ep: np.ndarray, flag: np.ndarray, count: np.ndarray, path: Path):
