@@ -86,8 +86,9 @@ def _rinex2_text(obs, n_epochs: int, glonass: int = 0) -> str:
         return f"{content:<60}{label}"
 
     x, y, z = obs.approx_position_ecef_m
+    system = "M (MIXED)" if glonass else "G (GPS)"
     lines = [
-        h("     2.11           OBSERVATION DATA    G (GPS)", "RINEX VERSION / TYPE"),
+        h(f"     2.11           OBSERVATION DATA    {system}", "RINEX VERSION / TYPE"),
         h(f"{x:14.4f}{y:14.4f}{z:14.4f}", "APPROX POSITION XYZ"),
         h("     3    C1    D1    S1", "# / TYPES OF OBSERV"),
         h("  2020     6    25     0     0    0.0000000     GPS", "TIME OF FIRST OBS"),
@@ -127,13 +128,18 @@ def test_rinex2_goes_through_georinex(esbc_obs, tmp_path):
 
 def test_rinex2_counts_the_other_systems_records(esbc_obs, tmp_path):
     """Five GLONASS records in each of 6 epochs, beside more than twelve GPS satellites (so the list
-    continues on a second line), and an event epoch between the first two: 30 records not read, and
-    the GPS values as without them."""
+    continues on a second line), and an event epoch between the first two: 30 records not read, as
+    georinex counts them too, and the GPS values as without them."""
     v3 = read_obs(esbc_obs, use_cache=False)
     path = tmp_path / "esbc.20o"
     path.write_text(_rinex2_text(v3, 6, glonass=5))
     v2 = read_obs(path, use_cache=False)
     assert v2.records_not_read == {"GLONASS": 30}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = georinex.load(path)  # every system
+    glonass = np.array([sv.startswith("R") for sv in ds["sv"].values])
+    assert int(np.any([np.isfinite(ds[v].values[:, glonass]) for v in ds.data_vars], axis=0).sum()) == 30
     (tmp_path / "gps.20o").write_text(_rinex2_text(v3, 6))
     _assert_same_obs(v2, read_obs(tmp_path / "gps.20o", use_cache=False))
 

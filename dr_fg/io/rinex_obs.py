@@ -409,8 +409,8 @@ def _v2_record_systems(data: bytes, header: ObsHeader, path: Path) -> np.ndarray
         if not line.strip():
             i += 1
             continue
-        try:
-            flag, n = int(line[28:29] or "0"), int(line[29:32])
+        try:  # a blank flag or count is 0
+            flag, n = (int(line[a:b].strip() or 0) for a, b in ((28, 29), (29, 32)))
         except ValueError:
             raise DataError(f"unreadable epoch line {line!r}", path, row=header.n_lines + 1 + i) from None
         if 2 <= flag <= 5:  # n header or event lines follow
