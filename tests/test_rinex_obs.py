@@ -135,9 +135,10 @@ def test_rinex2_counts_the_other_systems_records(esbc_obs, tmp_path):
     path.write_text(_rinex2_text(v3, 6, glonass=5))
     v2 = read_obs(path, use_cache=False)
     assert v2.records_not_read == {"GLONASS": 30}
-    with warnings.catch_warnings():
+    # every system; georinex takes a median of no samples for GLONASS, which numpy may be set to raise on
+    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
         warnings.simplefilter("ignore")
-        ds = georinex.load(path)  # every system
+        ds = georinex.load(path)
     glonass = np.array([sv.startswith("R") for sv in ds["sv"].values])
     assert int(np.any([np.isfinite(ds[v].values[:, glonass]) for v in ds.data_vars], axis=0).sum()) == 30
     (tmp_path / "gps.20o").write_text(_rinex2_text(v3, 6))
