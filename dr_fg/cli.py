@@ -70,7 +70,7 @@ def info(
     elevation (signals likely reflected)."""
     from dr_fg.io import load_drive
     from dr_fg.pipeline import RunConfig, can_checks
-    from dr_fg.products import gnss_products
+    from dr_fg.products import gnss_products, receiver_positions
     from dr_fg.summary import summarize_drive
 
     loaded = load_drive(drive, verify_images=verify_images)
@@ -79,12 +79,14 @@ def info(
     for key, value in summary.items():
         typer.echo(f"{key:<{width}}  {value}")
     try:
-        gnss = gnss_products(loaded.gnss, loaded.ephemerides, loaded.origin)
+        rx = receiver_positions(loaded.gnss, loaded.ephemerides)
     except DataError as err:  # no Doppler fixes to judge the CAN log by; the streams are listed above
         typer.echo(f"{'can vs doppler':<{width}}  not checked: {err}")
         return
+    gnss = gnss_products(loaded.gnss, loaded.ephemerides, loaded.origin, rx=rx)  # raises on a Doppler fault
     units, timing = can_checks(loaded, gnss, RunConfig())  # raises on a wrong sign or unit
     for key, value in (
+        ("doppler vs orbits", _doppler_text(gnss.doppler_fit)),
         ("can vs doppler", _units_text(units)),
         ("can time offset", _timing_text(timing, loaded.can)),
         ("c/n0 vs elevation", _cn0_text(gnss)),
@@ -96,6 +98,16 @@ def info(
 SCATTERED_FIXES_SHARE = 0.1
 """``dr-fg info`` suggests the dead-reckoned receiver track when more than this share of the fixes lie
 off their running median (the robust track's outliers; 58 % on the simulated demo drive)."""
+
+
+def _doppler_text(fit) -> str:
+    """The Doppler's slope against the satellites' own range rates (:mod:`dr_fg.gnss.doppler_check`)."""
+    if fit.n_epochs == 0:
+        return "not checked (no epoch with three Dopplers)"
+    return (
+        f"slope {fit.slope:.3f} against the satellites' range rates (1 for a Doppler as RINEX defines it), "
+        f"R² {fit.r2:.4f} over {fit.n_epochs} epochs"
+    )
 
 
 def _fixes_text(rx) -> str:

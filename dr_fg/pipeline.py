@@ -693,6 +693,7 @@ class Pipeline:
         metrics["can_timing"] = can_timing_metrics(timing, applied, logged_can)
         metrics["can_gaps"] = can_gap_metrics(drive)
         metrics["gnss_records_not_read"] = dict(drive.gnss.records_not_read)
+        metrics["doppler_fit"] = gnss.doppler_fit.as_dict()
         metrics["can_units"] = can_units_metrics(units)
         return ctx, results, metrics
 

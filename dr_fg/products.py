@@ -1,8 +1,9 @@
 """GNSS products of a drive, computed once and shared by every method.
 
 From the observations and the broadcast ephemeris: receiver positions for the line of sight, satellite
-states at reception, the line of sight in the drive's ENU frame, measured pseudorange rates, and the
-conventional Doppler velocity.
+states at reception, the line of sight in the drive's ENU frame, measured pseudorange rates (their
+Doppler checked against the orbits, :mod:`dr_fg.gnss.doppler_check`), and the conventional Doppler
+velocity.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from scipy.ndimage import median_filter
 from dr_fg.constants import C_MPS, GPS_L1_WAVELENGTH_M
 from dr_fg.errors import DataError
 from dr_fg.frames import R_ecef_enu, ecef_to_enu
+from dr_fg.gnss.doppler_check import DopplerFit, check_doppler, fit_doppler
 from dr_fg.gnss.ephemeris import SatStates, satellite_states_at_reception
 from dr_fg.gnss.geometry import elevation_azimuth, line_of_sight
 from dr_fg.gnss.spp import single_point_positions
@@ -113,6 +115,7 @@ class GnssProducts:
     sat_clock_drift_mps : (E, S) ``c * dts_dot``, m/s.
     los_dot_sat_vel_mps : (E, S) ``u . v_sat``, m/s.
     velocity : the conventional Doppler velocity fixes.
+    doppler_fit : the pseudorange rates against the satellites' own range rates (slope 1 expected).
     long_pseudorange : (E, S) the signals whose Dopplers were left out of ``prr_mps`` as their
         pseudoranges are too long for the dead-reckoned receiver track (``exclude_long_pseudoranges``),
         or None.
@@ -130,6 +133,7 @@ class GnssProducts:
     sat_clock_drift_mps: np.ndarray
     los_dot_sat_vel_mps: np.ndarray
     velocity: DopplerVelocity
+    doppler_fit: DopplerFit
     long_pseudorange: np.ndarray | None = None
 
     @property
@@ -151,7 +155,10 @@ def gnss_products(
     rx: ReceiverPositions | None = None,
 ) -> GnssProducts:
     """Compute :class:`GnssProducts` for a drive whose ENU frame sits at ``origin``, on the receiver
-    positions ``rx`` (default: :func:`receiver_positions`, the robust track through the fixes)."""
+    positions ``rx`` (default: :func:`receiver_positions`, the robust track through the fixes).
+
+    Raises DataError where the Doppler is negated or holds a range rate in m/s
+    (:func:`~dr_fg.gnss.doppler_check.check_doppler`)."""
     if rx is None:
         rx = receiver_positions(obs, eph)
     elif rx.pos_ecef_m.shape != (obs.n_epochs, 3):
@@ -162,7 +169,7 @@ def gnss_products(
     los = line_of_sight(rx.pos_ecef_m[:, None, :], sat.pos_ecef_m)
     el, az = elevation_azimuth(rx.pos_ecef_m[:, None, :], sat.pos_ecef_m)
     R = R_ecef_enu(origin.lat_deg, origin.lon_deg)
-    prr = np.where(sat.valid, -GPS_L1_WAVELENGTH_M * obs.doppler_hz, np.nan)
+    prr, los_dot_sat_vel, sat_clock_drift, fit = _checked_range_rates(obs, sat, los)
     return GnssProducts(
         obs=obs,
         rx=rx,
@@ -173,16 +180,30 @@ def gnss_products(
         el_rad=np.where(sat.valid, el, np.nan),
         az_rad=np.where(sat.valid, az, np.nan),
         prr_mps=prr,
-        sat_clock_drift_mps=C_MPS * sat.clock_drift,
-        los_dot_sat_vel_mps=np.einsum("esk,esk->es", los, sat.vel_ecef_mps),
+        sat_clock_drift_mps=sat_clock_drift,
+        los_dot_sat_vel_mps=los_dot_sat_vel,
         velocity=doppler_velocity(obs, sat, rx.pos_ecef_m, config=velocity_config),
+        doppler_fit=fit,
     )
+
+
+def _checked_range_rates(obs: GnssObservations, sat: SatStates, los: np.ndarray):
+    """(E, S) measured pseudorange rates ``-lambda D``, ``u . v_sat`` and ``c dts_dot`` (m/s), and the
+    fit of the first to the satellites' range rates, after :func:`check_doppler` passed it."""
+    prr = np.where(sat.valid, -GPS_L1_WAVELENGTH_M * obs.doppler_hz, np.nan)
+    los_dot_sat_vel = np.einsum("esk,esk->es", los, sat.vel_ecef_mps)
+    sat_clock_drift = C_MPS * sat.clock_drift
+    fit = fit_doppler(prr, los_dot_sat_vel - sat_clock_drift)
+    check_doppler(fit, obs.source)
+    return prr, los_dot_sat_vel, sat_clock_drift, fit
 
 
 def conventional_velocity(
     obs: GnssObservations, eph: Ephemerides, *, config: DopplerVelocityConfig | None = None
 ) -> DopplerVelocity:
-    """The conventional Doppler velocity of every epoch (``dr-fg gnss-velocity``)."""
+    """The conventional Doppler velocity of every epoch (``dr-fg gnss-velocity``); DataError where the
+    Doppler is negated or in m/s."""
     rx = receiver_positions(obs, eph)
     sat = satellite_states_at_reception(obs, eph, rx.pos_ecef_m)
+    _checked_range_rates(obs, sat, line_of_sight(rx.pos_ecef_m[:, None, :], sat.pos_ecef_m))
     return doppler_velocity(obs, sat, rx.pos_ecef_m, config=config)

@@ -107,6 +107,29 @@ def test_info_stops_on_a_negated_yaw_rate(tmp_path):
     assert len(err) == 1 and "can.csv: yaw_rate_radps turns the opposite way" in err[0], res.stderr
 
 
+def test_info_reports_the_doppler_against_the_orbits_and_stops_on_a_negated_one(tmp_path):
+    import dataclasses
+
+    from dr_fg.io import load_drive
+    from dr_fg.io.rinex_write import write_obs
+    from dr_fg.sim import simulate
+
+    path = simulate("open-sky", tmp_path / "drive", seed=1, length_m=150.0, camera=False)
+    res = dr_fg("info", str(path), tmp_path=tmp_path)
+    assert res.returncode == 0, res.stderr
+    line = " ".join(next(x for x in res.stdout.splitlines() if x.startswith("doppler vs orbits")).split())
+    slope, r2 = (float(line.split(key)[1].split()[0]) for key in ("slope ", "R² "))
+    assert abs(slope - 1.0) < 0.01 and r2 > 0.99, line
+    gnss = load_drive(path).gnss
+    flipped = dataclasses.replace(gnss, doppler_hz=-gnss.doppler_hz)
+    write_obs(path / "gnss" / "obs.rnx", flipped, marker_name="flipped", moving=True)
+    for command in ("info", "run"):
+        res = dr_fg(command, str(path), tmp_path=tmp_path)
+        err = res.stderr.strip().splitlines()
+        assert res.returncode == 1 and len(err) == 1, res.stderr
+        assert "obs.rnx: the L1 Doppler has the wrong sign" in err[0], err[0]
+
+
 def test_info_counts_the_scattered_fixes_of_a_canyon(tmp_path):
     """The simulated canyon's NLOS pseudoranges put many fixes far off their running median: info counts
     them against the robust track's own count and suggests the dead-reckoned receiver track."""

@@ -1,1 +1,2 @@
-"""GPS: broadcast ephemeris, receiver-satellite geometry, Doppler velocity and single-point position."""
+"""GPS: broadcast ephemeris, receiver-satellite geometry, Doppler velocity, the Doppler checked against the
+orbits, and single-point position."""
