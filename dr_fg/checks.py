@@ -109,3 +109,41 @@ def check_time(t_s: np.ndarray, path: Path | None, what: str, first_row: int | N
     """
     require_float64(what, t_s, path)
     as_times(what, t_s, path=path, first_row=first_row)
+
+
+def check_yaw_follows_course(
+    what: str,
+    yaw_rad,
+    ve_mps,
+    vn_mps,
+    path: Path | None,
+    *,
+    swapped_hint: str,
+    min_speed_mps: float = 2.0,
+    max_deg: float = 20.0,
+) -> None:
+    """Raise :class:`DataError` unless a car's yaw follows its direction of travel while it moves: the
+    median of ``|wrap(yaw - atan2(vn, ve))|`` over the samples faster than ``min_speed_mps`` within
+    ``max_deg`` (a car's sideslip is a few degrees; reversing is rare). Yaw is the ENU yaw, from east
+    counter-clockwise (rad), velocity east and north (m/s), all (N,).
+
+    Where the yaw reflected about north-east (``90 deg - yaw``) follows the travel instead, the angle
+    was written in the other convention, and the error adds ``swapped_hint``, which says how to mend it
+    in the caller's column. Nothing is checked without a moving sample."""
+    from dr_fg.frames import wrap_angle  # frames imports the containers, which import this module
+
+    yaw, ve, vn = (np.asarray(a, dtype=float) for a in (yaw_rad, ve_mps, vn_mps))
+    moving = np.hypot(ve, vn) > min_speed_mps
+    if not moving.any():
+        return
+    course = np.arctan2(vn[moving], ve[moving])
+    off = float(np.degrees(np.median(np.abs(wrap_angle(yaw[moving] - course)))))
+    if off <= max_deg:
+        return
+    swapped = float(np.degrees(np.median(np.abs(wrap_angle(np.pi / 2 - yaw[moving] - course)))))
+    hint = f"; {swapped_hint}" if swapped <= max_deg else ""
+    raise DataError(
+        f"{what} disagrees with the direction of travel by a median {off:.1f} deg over {int(moving.sum())} "
+        f"moving samples (yaw is from east, counter-clockwise){hint}",
+        path,
+    )

@@ -218,6 +218,24 @@ def test_partial_reference_velocity(spec):
     expect_data_error(load_error(spec.root), path, "'vu_mps'", row=1)
 
 
+@pytest.mark.parametrize("velocity", [True, False])
+def test_a_compass_heading_in_yaw_deg_is_refused(spec, velocity):
+    """The tiny drive travels 30 deg from east; written as a compass heading (60 deg clockwise from
+    north), its yaw disagrees with the travel by 30 deg, against its velocity columns or, without them,
+    the rate of its positions."""
+    path = spec.root / "reference.csv"
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    yaw, keep = header.index("yaw_deg"), [i for i, h in enumerate(header) if velocity or h[0] != "v"]
+    rows = [r.split(",") for r in lines[1:]]
+    for r in rows:
+        r[yaw] = repr(90.0 - float(r[yaw]))
+    path.write_text("\n".join(",".join(r[i] for i in keep) for r in [header, *rows]) + "\n")
+    msg = expect_data_error(load_error(spec.root), path, "reference.csv yaw_deg disagrees with the direction")
+    assert f"by a median 30.0 deg over {len(spec.ref_p_enu_m)} moving samples" in msg, msg
+    assert msg.endswith("(a compass heading): write yaw_deg = 90 - heading"), msg
+
+
 def test_camera_folder_without_camera_section(spec):
     write_toml(spec.root, {k: v for k, v in spec.toml.items() if k != "camera"})
     expect_data_error(load_error(spec.root), spec.root / "dataset.toml", "[camera] is required")

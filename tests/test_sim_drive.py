@@ -155,6 +155,26 @@ def test_real_navigation_file(tmp_path, esbc_nav):
     assert set(drive.ephemerides.prn.tolist()) >= set(drive.gnss.prn.tolist())
 
 
+def test_a_recorded_heading_in_the_wrong_convention_is_refused(tmp_path):
+    """The Nagoya export's heading is clockwise from north and follows its velocity once converted;
+    the same column holding the yaw from east instead (90 deg - heading) is refused, saying so."""
+    from dr_fg.sim.trajectory import read_trajectory
+
+    src = shared_path("trajectories", "nagoya_taroz", "reference.csv")
+    read_trajectory(src)
+    lines = src.read_text().splitlines()
+    rows = [r.split(",") for r in lines[1:]]
+    for r in rows:
+        r[10] = f"{90.0 - float(r[10]):.3f}"
+    bad = tmp_path / "reference.csv"
+    bad.write_text("\n".join([lines[0], *(",".join(r) for r in rows)]) + "\n")
+    with pytest.raises(DataError) as info:
+        read_trajectory(bad)
+    msg = str(info.value)
+    assert info.value.path == bad and "heading disagrees with the direction of travel by a median" in msg
+    assert msg.endswith("the column holds a yaw from east, counter-clockwise: write heading = 90 deg - yaw")
+
+
 def test_recorded_trajectory(tmp_path):
     src = shared_path("trajectories", "nagoya_taroz", "reference.csv")
     path = simulate("shinjuku", tmp_path / "nagoya", seed=0, length_m=250.0, camera=False, trajectory=src)

@@ -13,7 +13,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 import pymap3d
 
-from dr_fg.checks import check_time
+from dr_fg.checks import check_time, check_yaw_follows_course
 from dr_fg.errors import DataError
 from dr_fg.frames import lla_to_enu
 from dr_fg.gnss.time import calendar
@@ -100,6 +100,26 @@ def _reference(cols: dict[str, np.ndarray], origin: Origin, path: Path) -> Refer
         yaw_rad=np.radians(cols["yaw_deg"]),
         v_enu_mps=np.column_stack([cols[c] for c in REFERENCE_VELOCITY]) if has_v else None,
         source=path,
+    )
+
+
+def _check_reference_yaw(ref: Reference) -> None:
+    """The reference's yaw against its own direction of travel (its velocity columns, else its
+    positions' rate): a compass heading written as ``yaw_deg`` would make every heading error a
+    convention's, so it is refused, saying so."""
+    if ref.t_s.size < 2:
+        return
+    if ref.v_enu_mps is not None:
+        ve, vn = ref.v_enu_mps[:, 0], ref.v_enu_mps[:, 1]
+    else:
+        ve, vn = (np.gradient(ref.p_enu_m[:, k], ref.t_s) for k in (0, 1))
+    check_yaw_follows_course(
+        "reference.csv yaw_deg",
+        ref.yaw_rad,
+        ve,
+        vn,
+        ref.source,
+        swapped_hint="it is a heading clockwise from north (a compass heading): write yaw_deg = 90 - heading",
     )
 
 
@@ -261,6 +281,8 @@ def load_drive(path: str | Path, *, verify_images: bool = False, use_cache: bool
         extra={"origin_source": origin_source},
     )
     drive.check()
+    if drive.reference is not None:
+        _check_reference_yaw(drive.reference)
     for stream in (drive.can, drive.camera, drive.reference):
         if stream is not None:
             _check_overlap(stream.t_s, obs, stream.source)

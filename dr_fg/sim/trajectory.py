@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from dr_fg.checks import check_yaw_follows_course
 from dr_fg.constants import SECONDS_PER_WEEK
 from dr_fg.errors import DataError
-from dr_fg.frames import wrap_angle
 from dr_fg.io.tables import read_csv, read_lines
 
 _NED_COLUMNS = {
@@ -37,8 +37,6 @@ _NED_COLUMNS = {
     "vn": "North Velocity (m/s)",
 }
 _REFERENCE_COLUMNS = ("t", "lat_deg", "lon_deg", "height_m", "roll_deg", "pitch_deg", "yaw_deg")
-_HEADING_CHECK_SPEED_MPS = 2.0
-_HEADING_CHECK_MAX_DEG = 20.0
 
 
 @dataclass(frozen=True)
@@ -63,20 +61,6 @@ class Trajectory:
     source: Path
 
 
-def _check_heading(yaw_rad: np.ndarray, ve: np.ndarray, vn: np.ndarray, path: Path) -> None:
-    """Raise unless yaw agrees with the velocity direction while moving (median within 20 deg)."""
-    moving = np.hypot(ve, vn) > _HEADING_CHECK_SPEED_MPS
-    if not moving.any():
-        return
-    diff = np.degrees(np.abs(wrap_angle(yaw_rad[moving] - np.arctan2(vn[moving], ve[moving]))))
-    if np.median(diff) > _HEADING_CHECK_MAX_DEG:
-        raise DataError(
-            f"heading disagrees with the velocity direction by a median "
-            f"{np.median(diff):.1f} deg; expected heading clockwise from north",
-            path,
-        )
-
-
 def read_trajectory(path: str | Path) -> Trajectory:
     """Read a trajectory file in either supported layout (chosen by its header).
 
@@ -99,7 +83,14 @@ def read_trajectory(path: str | Path) -> Trajectory:
         c = {k: cols[v] for k, v in _NED_COLUMNS.items()}
         t = c["week"] * SECONDS_PER_WEEK + c["tow"]
         yaw = np.radians(90.0 - c["heading"])
-        _check_heading(yaw, c["ve"], c["vn"], path)
+        check_yaw_follows_course(
+            "heading",
+            yaw,
+            c["ve"],
+            c["vn"],
+            path,
+            swapped_hint="the column holds a yaw from east, counter-clockwise: write heading = 90 deg - yaw",
+        )
         lat, lon, h = c["lat"], c["lon"], c["h"]
         roll, pitch = np.radians(c["roll"]), -np.radians(c["pitch"])
     else:
