@@ -21,6 +21,12 @@ A turn's estimate counts where it is plausible (within
 sigma is widened by the turns' disagreement beyond their own sigmas, because in a street canyon a
 reflected signal biases the Doppler headings for seconds and the residuals are not white. It takes two
 turns that agree to call an offset significant.
+
+Stamps seconds off (a logger's clock in UTC, 18 s behind GPS time, or a wrong epoch) lie beyond that
+linear model. :func:`can_clock_lag` searches them from the wheel speed against the Doppler speeds over
+60 s either way, and :func:`check_can_clock` stops a run where a lag of a second or more clearly fits
+better than the stamps as written (on the demo drive's streams stamped 18 s early, ``imu+gps-tc`` ran
+to 4009 m per 100 m).
 """
 
 from __future__ import annotations
@@ -185,3 +191,96 @@ def estimate_can_time_offset(
     widen = np.sqrt(max(1.0, chi2 / (d.size - 1))) if d.size > 1 else 1.0
     sigma = float(widen / np.sqrt(np.sum(weight)))
     return CanTimeOffset(mean, sigma, tc, d, s, n_used, n_rejected, skipped)
+
+
+_MAX_LAG_REFERENCES = 2000
+GPS_MINUS_UTC_S = 18.0
+"""GPS time runs this far ahead of UTC (leap seconds since 1980, unchanged since 2017), s."""
+
+
+@dataclass(frozen=True)
+class CanClockLag:
+    """How far the CAN stamps run from GPS time on the scale of seconds, from the wheel speed against
+    the Doppler speeds: ``lag_s`` (CAN stamp minus GPS time of one moment, s) at which they match best,
+    the median ``|Doppler speed - wheel speed|`` there and as stamped (m/s), over ``n_fixes`` fixes."""
+
+    lag_s: float
+    mismatch_mps: float
+    mismatch_as_stamped_mps: float
+    n_fixes: int
+
+
+def _mismatch(lags_s, can_t_s, wheel_mps, ref_t_s, ref_mps, min_inside: int) -> np.ndarray:
+    """Median |reference speed - wheel speed at the stamp t + lag| over the references whose stamp the
+    CAN log covers (inf where fewer than ``min_inside`` are covered), for each lag (L,)."""
+    tq = ref_t_s[None, :] + np.asarray(lags_s, dtype=float)[:, None]
+    inside = (tq >= can_t_s[0]) & (tq <= can_t_s[-1])
+    err = np.where(inside, np.abs(ref_mps[None, :] - np.interp(tq, can_t_s, wheel_mps)), np.nan)
+    with np.errstate(all="ignore"):
+        med = np.nanmedian(np.where(inside.any(axis=1, keepdims=True), err, 0.0), axis=1)
+    return np.where(inside.sum(axis=1) >= min_inside, med, np.inf)
+
+
+def can_clock_lag(
+    can_t_s,
+    wheel_speed_mps,
+    ref_t_s,
+    ref_speed_mps,
+    *,
+    max_lag_s: float = 60.0,
+    coarse_step_s: float = 0.25,
+    fine_step_s: float = 0.05,
+) -> CanClockLag:
+    """Search the lag of the CAN stamps against GPS time at which the wheel speed matches the Doppler
+    speeds best, within ``max_lag_s`` either way: in ``coarse_step_s``, then in ``fine_step_s`` about
+    the best coarse lag. Starts and stops make the speed profile distinct; the median keeps reflected
+    fixes out. A lag counts only where half the references' stamps fall inside the CAN log.
+
+    Parameters
+    ----------
+    can_t_s, wheel_speed_mps : (N,) CAN stamps (s, increasing) and wheel speed (m/s).
+    ref_t_s, ref_speed_mps : (R,) GPS times (s) and horizontal Doppler speeds (m/s; NaN: none).
+
+    Returns
+    -------
+    CanClockLag (NaN lag without a finite reference).
+    """
+    t, w = np.asarray(can_t_s, dtype=float), np.asarray(wheel_speed_mps, dtype=float)
+    integrate_yaw_rate(t, w)  # checks the CAN series
+    rt, rv = np.asarray(ref_t_s, dtype=float), np.asarray(ref_speed_mps, dtype=float)
+    if rt.ndim != 1 or rv.shape != rt.shape:
+        raise DataError(f"CAN clock lag: reference times {rt.shape} and speeds {rv.shape} differ")
+    keep = np.flatnonzero(np.isfinite(rt) & np.isfinite(rv))
+    keep = keep[:: max(1, keep.size // _MAX_LAG_REFERENCES)]  # a long drive's median needs no more
+    rt, rv = rt[keep], rv[keep]
+    if rt.size == 0:
+        return CanClockLag(np.nan, np.nan, np.nan, 0)
+    min_inside = max(1, rt.size // 2)
+    coarse = np.arange(-max_lag_s, max_lag_s + 0.5 * coarse_step_s, coarse_step_s)
+    best = coarse[int(np.argmin(_mismatch(coarse, t, w, rt, rv, min_inside)))]
+    fine = best + np.arange(-coarse_step_s, coarse_step_s + 0.5 * fine_step_s, fine_step_s)
+    m = _mismatch(fine, t, w, rt, rv, min_inside)
+    k = int(np.argmin(m))
+    at_zero = float(_mismatch([0.0], t, w, rt, rv, min_inside)[0])
+    return CanClockLag(float(fine[k]), float(m[k]), at_zero, int(rt.size))
+
+
+def check_can_clock(lag: CanClockLag, path, *, min_fixes: int = 20, min_lag_s: float = 1.0) -> None:
+    """Raise :class:`DataError`, naming ``can.csv``, where its stamps clearly run seconds off GPS time:
+    at least ``min_fixes`` fixes, a best lag of ``min_lag_s`` or more that matches at least three times
+    (and 0.3 m/s) better than the stamps as written. Latencies under a second are
+    :func:`estimate_can_time_offset`'s."""
+    if lag.n_fixes < min_fixes or not abs(lag.lag_s) >= min_lag_s:
+        return
+    gain = lag.mismatch_as_stamped_mps - lag.mismatch_mps
+    if not (lag.mismatch_as_stamped_mps >= 3.0 * lag.mismatch_mps and gain >= 0.3):
+        return
+    utc = abs(lag.lag_s + GPS_MINUS_UTC_S) < 0.5
+    raise DataError(
+        f"the CAN stamps run {lag.lag_s:+.1f} s from GPS time: the wheel speed matches the Doppler speed "
+        f"best there (median mismatch {lag.mismatch_mps:.2f} m/s over {lag.n_fixes} fixes, against "
+        f"{lag.mismatch_as_stamped_mps:.2f} m/s as stamped)"
+        + (f"; {GPS_MINUS_UTC_S:g} s behind GPS time is UTC (the leap seconds)" if utc else "")
+        + "; write them in GPS time (or give can_time_offset in seconds in a --config file)",
+        path,
+    )

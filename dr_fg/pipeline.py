@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dr_fg import __version__
 from dr_fg.antenna import body_motion
-from dr_fg.can_timing import CanTimeOffset, estimate_can_time_offset
+from dr_fg.can_timing import CanTimeOffset, can_clock_lag, check_can_clock, estimate_can_time_offset
 from dr_fg.can_units import CanUnits, can_unit_ratios, check_can_units
 from dr_fg.errors import ConfigError, DataError, DrFgError, EstimationError
 from dr_fg.evaluate import availability, evaluate_trajectory, reference_trajectory
@@ -225,14 +225,21 @@ def reference_series(fixes: HeadingFixes, body_speed_mps: np.ndarray) -> tuple[n
 
 
 def can_checks(drive: Drive, gnss: GnssProducts, config: RunConfig) -> tuple[CanUnits, CanTimeOffset]:
-    """The CAN log as written against the accepted conventional Doppler fixes: its units and signs
-    (:mod:`dr_fg.can_units`; raises DataError, naming can.csv, for a negated or deg/s yaw rate or a km/h
-    wheel speed) and how late its stamps run (:func:`dr_fg.can_timing.estimate_can_time_offset`)."""
+    """The CAN log as written against the conventional Doppler fixes: its clock (raises DataError, naming
+    can.csv, where its stamps run seconds off GPS time beyond a numeric ``can_time_offset``,
+    :func:`dr_fg.can_timing.check_can_clock`), its units and signs against the accepted fixes
+    (:mod:`dr_fg.can_units`; raises for a negated or deg/s yaw rate or a km/h wheel speed) and how late
+    its stamps run (:func:`dr_fg.can_timing.estimate_can_time_offset`)."""
     can = drive.can
+    where = str(can.source) if can.source is not None else "can.csv"
+    v = gnss.velocity
+    offset = 0.0 if config.can_time_offset == "estimate" else float(config.can_time_offset)
+    doppler_speed = np.where(v.valid, v.speed_mps, np.nan)
+    check_can_clock(can_clock_lag(can.t_s - offset, can.wheel_speed_mps, v.t_gps_s, doppler_speed), where)
     fixes, _, body_speed, _ = accepted_conventional(drive, gnss, config, can.yaw_rate_radps)
     speed, heading = reference_series(fixes, body_speed)
     units = can_unit_ratios(can.t_s, can.wheel_speed_mps, can.yaw_rate_radps, fixes.t_s, speed, heading)
-    check_can_units(units, str(can.source) if can.source is not None else "can.csv")
+    check_can_units(units, where)
     return units, estimate_can_time_offset(can.t_s, can.yaw_rate_radps, fixes.t_s, heading)
 
 

@@ -222,3 +222,79 @@ def test_an_antenna_lever_arm_written_wrong_looks_like_late_can_and_is_named(tmp
     assert re.search(
         r"or the antenna about \+0\.\d\d m further ahead than dataset.toml's lever arm says", info.output
     )
+
+
+# ---- seconds off: the CAN clock against the Doppler speeds (can_clock_lag, check_can_clock) ---------
+
+
+def _rav4():
+    from conftest import shared_path
+
+    folder = shared_path("drives", "comma2k19_rav4_segment")
+    t_can = np.load(folder / "processed_log" / "CAN" / "speed" / "t")
+    can = np.load(folder / "processed_log" / "CAN" / "speed" / "value")[:, 0]
+    t_ref = np.load(folder / "global_pose" / "frame_times")
+    speed = np.linalg.norm(np.load(folder / "global_pose" / "frame_velocities"), axis=1)
+    return t_can, can, t_ref, speed
+
+
+@pytest.mark.parametrize(("shift_s", "utc"), [(-18.0, True), (5.0, False)])
+def test_the_real_rav4_can_clock_passes_as_logged_and_fails_seconds_off(shift_s, utc):
+    """The RAV4's CAN speed against its post-processed speed (standing in for the Doppler's; 60 s on a
+    highway, 8-20 m/s): as logged the best lag is within 0.1 s of 0, shifted it is the shift, named."""
+    from dr_fg.can_timing import can_clock_lag, check_can_clock
+
+    t_can, can, t_ref, speed = _rav4()
+    logged = can_clock_lag(t_can, can, t_ref, speed, max_lag_s=25.0)
+    assert abs(logged.lag_s) <= 0.1 and logged.n_fixes == t_ref.size
+    check_can_clock(logged, "can.csv")
+    lag = can_clock_lag(t_can + shift_s, can, t_ref, speed, max_lag_s=25.0)
+    assert lag.lag_s == pytest.approx(shift_s + logged.lag_s, abs=0.06)
+    assert lag.mismatch_mps == pytest.approx(logged.mismatch_mps, rel=0.05)
+    with pytest.raises(DataError) as info:
+        check_can_clock(lag, "can.csv")
+    msg = str(info.value)
+    assert msg.startswith(f"can.csv: the CAN stamps run {lag.lag_s:+.1f} s from GPS time"), msg
+    assert ("is UTC (the leap seconds)" in msg) == utc, msg
+
+
+def test_a_steady_speed_or_too_few_fixes_call_nothing():
+    from dr_fg.can_timing import can_clock_lag, check_can_clock
+
+    t = T0 + np.arange(0.0, 120.0, 0.01)
+    steady = can_clock_lag(t + 18.0, np.full(t.size, 10.0), t[::10], np.full(t[::10].size, 10.0))
+    assert steady.mismatch_as_stamped_mps == steady.mismatch_mps == 0.0
+    check_can_clock(steady, "can.csv")  # every lag fits a steady speed alike
+    stop_go = 5.0 * (1.0 - np.cos(2 * np.pi * (t - T0) / 30.0))
+    few = can_clock_lag(t + 18.0, stop_go, t[::600][:19], stop_go[::600][:19])
+    assert few.n_fixes == 19 and few.lag_s == pytest.approx(18.0, abs=0.06)
+    check_can_clock(few, "can.csv")  # too few fixes to call it
+    none = can_clock_lag(t, stop_go, t[:5], np.full(5, np.nan))
+    assert none.n_fixes == 0 and np.isnan(none.lag_s)
+
+
+def test_a_run_on_utc_can_stamps_stops_and_runs_with_the_offset_given(late_can, tmp_path):
+    """The open-sky drive's CAN stamped 18 s early, as UTC stamps are: the run stops naming can.csv;
+    with can_time_offset = -17.95 (the leap seconds less the drive's own 50 ms) it runs as on the drive
+    with its 50 ms taken off."""
+    import shutil
+
+    from dr_fg.pipeline import Pipeline, RunConfig
+
+    utc = tmp_path / "utc"
+    shutil.copytree(late_can, utc)
+    lines = (utc / "can.csv").read_text().splitlines()
+    rows = [r.split(",") for r in lines[1:]]
+    (utc / "can.csv").write_text(
+        "\n".join([lines[0], *(",".join([repr(float(r[0]) - 18.0), *r[1:]]) for r in rows)]) + "\n"
+    )
+    with pytest.raises(DataError, match=r"can\.csv: the CAN stamps run -1[78]\.\d s from GPS time.*UTC"):
+        Pipeline(utc, RunConfig.build(methods=("imu+gps-tc",))).run(tmp_path / "a")
+    given = Pipeline(utc, RunConfig.build(methods=("imu+gps-tc",), can_time_offset=-17.95)).run(
+        tmp_path / "b"
+    )
+    known = Pipeline(late_can, RunConfig.build(methods=("imu+gps-tc",), can_time_offset=0.05)).run(
+        tmp_path / "c"
+    )
+    err = {k: r.metrics["methods"]["imu+gps-tc"]["error_per_100m_m"] for k, r in (("g", given), ("k", known))}
+    assert err["g"] == pytest.approx(err["k"], rel=1e-3) and err["k"] < 0.03, err
