@@ -18,6 +18,17 @@ def shared_path(*parts: str) -> Path:
     return p
 
 
+def rav4_speeds() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The comma2k19 RAV4 segment's CAN speed (times s, m/s) and its post-processed reference speed
+    (times s, |velocity| m/s), on the segment's own time base."""
+    folder = shared_path("drives", "comma2k19_rav4_segment")
+    t_can = np.load(folder / "processed_log" / "CAN" / "speed" / "t")
+    can = np.load(folder / "processed_log" / "CAN" / "speed" / "value")[:, 0]
+    t_ref = np.load(folder / "global_pose" / "frame_times")
+    speed = np.linalg.norm(np.load(folder / "global_pose" / "frame_velocities"), axis=1)
+    return t_can, can, t_ref, speed
+
+
 @pytest.fixture(scope="session")
 def esbc_obs() -> Path:
     return shared_path("gnss", "esbc00dnk_2020177", "ESBC00DNK_R_20201770000_01D_30S_MO_first1h.rnx")

@@ -1,13 +1,15 @@
 """The CAN time-offset estimate (dr_fg.can_timing) on seeded synthetic drives: against an exact search
-over shifted logs, a mirror invariance, outliers, a drive without turns and bad input."""
+over shifted logs, a mirror invariance, outliers, a drive without turns and bad input; and the CAN
+clock seconds off, on the real RAV4 log and a simulated drive stamped in UTC."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import rav4_speeds
 from scipy.integrate import cumulative_trapezoid
 
-from dr_fg.can_timing import estimate_can_time_offset
+from dr_fg.can_timing import can_clock_lag, check_can_clock, estimate_can_time_offset
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
 
@@ -227,24 +229,11 @@ def test_an_antenna_lever_arm_written_wrong_looks_like_late_can_and_is_named(tmp
 # ---- seconds off: the CAN clock against the Doppler speeds (can_clock_lag, check_can_clock) ---------
 
 
-def _rav4():
-    from conftest import shared_path
-
-    folder = shared_path("drives", "comma2k19_rav4_segment")
-    t_can = np.load(folder / "processed_log" / "CAN" / "speed" / "t")
-    can = np.load(folder / "processed_log" / "CAN" / "speed" / "value")[:, 0]
-    t_ref = np.load(folder / "global_pose" / "frame_times")
-    speed = np.linalg.norm(np.load(folder / "global_pose" / "frame_velocities"), axis=1)
-    return t_can, can, t_ref, speed
-
-
 @pytest.mark.parametrize(("shift_s", "utc"), [(-18.0, True), (5.0, False)])
 def test_the_real_rav4_can_clock_passes_as_logged_and_fails_seconds_off(shift_s, utc):
     """The RAV4's CAN speed against its post-processed speed (standing in for the Doppler's; 60 s on a
     highway, 8-20 m/s): as logged the best lag is within 0.1 s of 0, shifted it is the shift, named."""
-    from dr_fg.can_timing import can_clock_lag, check_can_clock
-
-    t_can, can, t_ref, speed = _rav4()
+    t_can, can, t_ref, speed = rav4_speeds()
     logged = can_clock_lag(t_can, can, t_ref, speed, max_lag_s=25.0)
     assert abs(logged.lag_s) <= 0.1 and logged.n_fixes == t_ref.size
     check_can_clock(logged, "can.csv")
@@ -259,8 +248,6 @@ def test_the_real_rav4_can_clock_passes_as_logged_and_fails_seconds_off(shift_s,
 
 
 def test_a_steady_speed_or_too_few_fixes_call_nothing():
-    from dr_fg.can_timing import can_clock_lag, check_can_clock
-
     t = T0 + np.arange(0.0, 120.0, 0.01)
     steady = can_clock_lag(t + 18.0, np.full(t.size, 10.0), t[::10], np.full(t[::10].size, 10.0))
     assert steady.mismatch_as_stamped_mps == steady.mismatch_mps == 0.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shared_path
+from conftest import rav4_speeds, shared_path
 
 from dr_fg.can_units import MIN_SAMPLES, can_unit_ratios, check_can_units
 from dr_fg.errors import DataError
@@ -41,11 +41,7 @@ def test_a_real_imu_and_rtk_pass_as_logged_and_fail_negated_or_in_degrees():
 
 
 def test_the_rav4_can_speed_passes_in_m_per_s_and_fails_in_km_per_h():
-    folder = shared_path("drives", "comma2k19_rav4_segment")
-    t_can = np.load(folder / "processed_log" / "CAN" / "speed" / "t")
-    can = np.load(folder / "processed_log" / "CAN" / "speed" / "value")[:, 0]
-    t_ref = np.load(folder / "global_pose" / "frame_times")
-    speed = np.linalg.norm(np.load(folder / "global_pose" / "frame_velocities"), axis=1)
+    t_can, can, t_ref, speed = rav4_speeds()
     heading = np.full(t_ref.size, np.nan)  # the speed check alone
     units = can_unit_ratios(t_can, can, np.zeros(t_can.size), t_ref, speed, heading)
     assert units.speed_ratio == pytest.approx(1.0088, abs=0.01) and units.yaw_ratios.size == 0
