@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dr_fg.checks import as_times
 from dr_fg.errors import DataError
 from dr_fg.frames import wrap_angle
 from dr_fg.staged.dead_reckoning import integrate_yaw_rate
@@ -245,8 +246,9 @@ def can_clock_lag(
     -------
     CanClockLag (NaN lag without a finite reference).
     """
-    t, w = np.asarray(can_t_s, dtype=float), np.asarray(wheel_speed_mps, dtype=float)
-    integrate_yaw_rate(t, w)  # checks the CAN series
+    t, w = as_times("CAN times", can_t_s, min_size=2), np.asarray(wheel_speed_mps, dtype=float)
+    if w.shape != t.shape or not np.isfinite(w).all():
+        raise DataError(f"CAN clock lag: wheel speeds {w.shape} must be finite, one per CAN time {t.shape}")
     rt, rv = np.asarray(ref_t_s, dtype=float), np.asarray(ref_speed_mps, dtype=float)
     if rt.ndim != 1 or rv.shape != rt.shape:
         raise DataError(f"CAN clock lag: reference times {rt.shape} and speeds {rv.shape} differ")

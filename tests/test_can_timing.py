@@ -247,7 +247,7 @@ def test_the_real_rav4_can_clock_passes_as_logged_and_fails_seconds_off(shift_s,
     assert ("is UTC (the leap seconds)" in msg) == utc, msg
 
 
-def test_a_steady_speed_or_too_few_fixes_call_nothing():
+def test_a_steady_speed_or_too_few_fixes_call_nothing_and_bad_input_raises():
     t = T0 + np.arange(0.0, 120.0, 0.01)
     steady = can_clock_lag(t + 18.0, np.full(t.size, 10.0), t[::10], np.full(t[::10].size, 10.0))
     assert steady.mismatch_as_stamped_mps == steady.mismatch_mps == 0.0
@@ -258,6 +258,10 @@ def test_a_steady_speed_or_too_few_fixes_call_nothing():
     check_can_clock(few, "can.csv")  # too few fixes to call it
     none = can_clock_lag(t, stop_go, t[:5], np.full(5, np.nan))
     assert none.n_fixes == 0 and np.isnan(none.lag_s)
+    with pytest.raises(DataError, match="wheel speeds .* must be finite"):
+        can_clock_lag(t, np.where(t > t[5], stop_go, np.nan), t[::600], stop_go[::600])
+    with pytest.raises(DataError, match="CAN times: time does not increase"):
+        can_clock_lag(t[::-1], stop_go, t[::600], stop_go[::600])
 
 
 def test_a_run_on_utc_can_stamps_stops_and_runs_with_the_offset_given(late_can, tmp_path):
