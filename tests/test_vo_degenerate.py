@@ -63,8 +63,11 @@ def test_wheel_distance_is_the_trapezoidal_integral():
 
 def test_frames_outside_the_wheel_log_and_wrong_image_size_raise_data_error():
     frames = frames_of([textured(2)] * 3)
-    with pytest.raises(DataError, match="outside the wheel-speed time span"):
+    with pytest.raises(DataError, match=r"outside the wheel-speed time span .* start \+0\.050 s before it"):
         run_vo(frames, np.array([0.05, 1.0]), np.ones(2))
+    # stamped in UTC: the frames start 18 s before a CAN log in GPS time, and the error says what that is
+    with pytest.raises(DataError, match=r"start \+18\.000 s before it .* 18 s early are stamped in UTC"):
+        run_vo(frames, np.array([18.0, 20.0]), np.ones(2))
     wrong = frames_of([np.zeros((H + 1, W), np.uint8)])
     with pytest.raises(DataError, match="calibration"):
         run_vo(wrong, np.array([0.0, 1.0]), np.ones(2))

@@ -98,9 +98,13 @@ def wheel_distance_at(t_s: np.ndarray, wheel_t_s: np.ndarray, wheel_speed_mps: n
     check_finite("wheel_speed_mps", wheel_speed_mps, wheel_t_s.size, None)
     outside = np.flatnonzero((t_s < wheel_t_s[0]) | (t_s > wheel_t_s[-1]))
     if outside.size:
+        # the frames' own overhang: a clock seconds off shows as one of about that size
+        early, late = wheel_t_s[0] - np.min(t_s), np.max(t_s) - wheel_t_s[-1]
         raise DataError(
             f"{outside.size} camera frame(s) lie outside the wheel-speed time span "
-            f"[{wheel_t_s[0]:.3f}, {wheel_t_s[-1]:.3f}] s; trim the frames or extend the CAN log",
+            f"[{wheel_t_s[0]:.3f}, {wheel_t_s[-1]:.3f}] s (the frames start {early:+.3f} s before it and "
+            f"end {late:+.3f} s after it); if both are stamped in GPS time, trim the frames or extend the "
+            "CAN log; frames 18 s early are stamped in UTC, which runs the leap seconds behind GPS time",
             epoch=float(t_s[outside[0]]),
         )
     step = 0.5 * (wheel_speed_mps[1:] + wheel_speed_mps[:-1]) * np.diff(wheel_t_s)
