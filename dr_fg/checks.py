@@ -111,6 +111,10 @@ def check_time(t_s: np.ndarray, path: Path | None, what: str, first_row: int | N
     as_times(what, t_s, path=path, first_row=first_row)
 
 
+COMPASS_YAW_HINT = "it is a heading clockwise from north (a compass heading): write yaw_deg = 90 - heading"
+"""What :func:`check_yaw_follows_course` adds for a ``yaw_deg`` column that holds a compass heading."""
+
+
 def check_yaw_follows_course(
     what: str,
     yaw_rad,

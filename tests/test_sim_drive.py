@@ -175,6 +175,32 @@ def test_a_recorded_heading_in_the_wrong_convention_is_refused(tmp_path):
     assert msg.endswith("the column holds a yaw from east, counter-clockwise: write heading = 90 deg - yaw")
 
 
+@pytest.mark.parametrize("velocity", [True, False])
+def test_a_reference_layout_trajectory_with_a_compass_yaw_is_refused(tmp_path, velocity):
+    """The tiny drive's reference.csv (travel 30 deg from east) drives a simulation as it is; with its
+    yaw written as a compass heading it is refused, against its velocity columns or its positions."""
+    from drive_factory import make_drive
+
+    from dr_fg.sim.trajectory import read_trajectory
+
+    path = make_drive(tmp_path / "drive").root / "reference.csv"
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    keep = [i for i, name in enumerate(header) if velocity or not name.startswith("v")]
+    rows = [r.split(",") for r in lines[1:]]
+    path.write_text("\n".join(",".join(r[i] for i in keep) for r in [header, *rows]) + "\n")
+    assert read_trajectory(path).yaw_rad == pytest.approx(np.radians(30.0))
+    yaw = header.index("yaw_deg")
+    for r in rows:
+        r[yaw] = repr(90.0 - float(r[yaw]))
+    path.write_text("\n".join(",".join(r[i] for i in keep) for r in [header, *rows]) + "\n")
+    with pytest.raises(DataError) as info:
+        read_trajectory(path)
+    msg = str(info.value)
+    assert "yaw_deg disagrees with the direction of travel by a median 30.0 deg" in msg, msg
+    assert msg.endswith("write yaw_deg = 90 - heading"), msg
+
+
 def test_recorded_trajectory(tmp_path):
     src = shared_path("trajectories", "nagoya_taroz", "reference.csv")
     path = simulate("shinjuku", tmp_path / "nagoya", seed=0, length_m=250.0, camera=False, trajectory=src)

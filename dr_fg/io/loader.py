@@ -13,7 +13,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 import pymap3d
 
-from dr_fg.checks import check_time, check_yaw_follows_course
+from dr_fg.checks import COMPASS_YAW_HINT, check_time, check_yaw_follows_course
 from dr_fg.errors import DataError
 from dr_fg.frames import lla_to_enu
 from dr_fg.gnss.time import calendar
@@ -119,7 +119,7 @@ def _check_reference_yaw(ref: Reference) -> None:
         ve,
         vn,
         ref.source,
-        swapped_hint="it is a heading clockwise from north (a compass heading): write yaw_deg = 90 - heading",
+        swapped_hint=COMPASS_YAW_HINT,
     )
 
 

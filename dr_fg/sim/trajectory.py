@@ -19,9 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dr_fg.checks import check_yaw_follows_course
+from dr_fg.checks import COMPASS_YAW_HINT, as_times, check_yaw_follows_course
 from dr_fg.constants import SECONDS_PER_WEEK
 from dr_fg.errors import DataError
+from dr_fg.frames import lla_to_enu
+from dr_fg.io.containers import Origin
 from dr_fg.io.tables import read_csv, read_lines
 
 _NED_COLUMNS = {
@@ -67,21 +69,35 @@ def read_trajectory(path: str | Path) -> Trajectory:
     Raises
     ------
     DataError
-        Unknown layout, a missing column, a malformed row, times that do not increase, or (NED layout) a
-        heading that does not match the velocity direction.
+        Unknown layout, a missing column, a malformed row, fewer than 4 rows, times that do not increase,
+        or a yaw (heading) that does not follow the direction of travel.
     """
     path = Path(path)
     header = [c.strip() for c in read_lines(path)[0].split(",")]
     if all(c in header for c in _REFERENCE_COLUMNS):
         cols = read_csv(path, _REFERENCE_COLUMNS, optional=("ve_mps", "vn_mps"))
-        t = cols["t"]
+        t = as_times("reference.csv t", cols["t"], path=path, first_row=2, min_size=4)
         yaw = np.radians(cols["yaw_deg"])
         lat, lon, h = cols["lat_deg"], cols["lon_deg"], cols["height_m"]
         roll, pitch = np.radians(cols["roll_deg"]), np.radians(cols["pitch_deg"])
+        if "ve_mps" in cols and "vn_mps" in cols:
+            ve, vn = cols["ve_mps"], cols["vn_mps"]
+        else:
+            p = lla_to_enu(lat, lon, h, Origin(float(lat[0]), float(lon[0]), float(h[0])))
+            ve, vn = np.gradient(p[:, 0], t), np.gradient(p[:, 1], t)
+        check_yaw_follows_course(
+            "yaw_deg",
+            yaw,
+            ve,
+            vn,
+            path,
+            swapped_hint=COMPASS_YAW_HINT,
+        )
     elif all(c in header for c in _NED_COLUMNS.values()):
         cols = read_csv(path, tuple(_NED_COLUMNS.values()))
         c = {k: cols[v] for k, v in _NED_COLUMNS.items()}
-        t = c["week"] * SECONDS_PER_WEEK + c["tow"]
+        t_gps = c["week"] * SECONDS_PER_WEEK + c["tow"]
+        t = as_times("GPS TOW (s)", t_gps, path=path, first_row=2, min_size=4)
         yaw = np.radians(90.0 - c["heading"])
         check_yaw_follows_course(
             "heading",
@@ -100,15 +116,6 @@ def read_trajectory(path: str | Path) -> Trajectory:
             path,
             row=1,
         )
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        raise DataError(
-            f"time does not increase ({float(t[bad[0]])!r} then {float(t[bad[0] + 1])!r})",
-            path,
-            row=int(bad[0]) + 3,
-        )
-    if t.size < 4:
-        raise DataError(f"a trajectory needs at least 4 rows, got {t.size}", path)
     return Trajectory(
         t_gps_s=t,
         lat_deg=lat,
