@@ -217,8 +217,8 @@ def _mismatch(lags_s, can_t_s, wheel_mps, ref_t_s, ref_mps, min_inside: int) -> 
     tq = ref_t_s[None, :] + np.asarray(lags_s, dtype=float)[:, None]
     inside = (tq >= can_t_s[0]) & (tq <= can_t_s[-1])
     err = np.where(inside, np.abs(ref_mps[None, :] - np.interp(tq, can_t_s, wheel_mps)), np.nan)
-    with np.errstate(all="ignore"):
-        med = np.nanmedian(np.where(inside.any(axis=1, keepdims=True), err, 0.0), axis=1)
+    # a lag that covers no reference would warn as an all-NaN median; it is refused below in any case
+    med = np.nanmedian(np.where(inside.any(axis=1, keepdims=True), err, 0.0), axis=1)
     return np.where(inside.sum(axis=1) >= min_inside, med, np.inf)
 
 

@@ -117,30 +117,38 @@ COMPASS_YAW_HINT = "it is a heading clockwise from north (a compass heading): wr
 
 def check_yaw_follows_course(
     what: str,
+    t_s: np.ndarray,
     yaw_rad,
-    ve_mps,
-    vn_mps,
     path: Path | None,
     *,
     swapped_hint: str,
+    v_en_mps=None,
+    p_en_m=None,
     min_speed_mps: float = 2.0,
     max_deg: float = 20.0,
 ) -> None:
     """Raise :class:`DataError` unless a car's yaw follows its direction of travel while it moves: the
     median of ``|wrap(yaw - atan2(vn, ve))|`` over the samples faster than ``min_speed_mps`` within
     ``max_deg`` (a car's sideslip is a few degrees; reversing is rare). Yaw is the ENU yaw, from east
-    counter-clockwise (rad), velocity east and north (m/s), all (N,).
+    counter-clockwise (rad, (N,) at ``t_s``); the travel is the velocity ``v_en_mps`` (N, 2) east and
+    north, or where that is None the rate of the positions ``p_en_m`` (N, 2), m.
 
     Where the yaw reflected about north-east (``90 deg - yaw``) follows the travel instead, the angle
     was written in the other convention, and the error adds ``swapped_hint``, which says how to mend it
     in the caller's column. Nothing is checked without a moving sample."""
     from dr_fg.frames import wrap_angle  # frames imports the containers, which import this module
 
-    yaw, ve, vn = (np.asarray(a, dtype=float) for a in (yaw_rad, ve_mps, vn_mps))
-    moving = np.hypot(ve, vn) > min_speed_mps
+    t, yaw = np.asarray(t_s, dtype=float), np.asarray(yaw_rad, dtype=float)
+    if v_en_mps is not None:
+        v = np.asarray(v_en_mps, dtype=float)
+    elif t.size >= 2:
+        v = np.gradient(np.asarray(p_en_m, dtype=float), t, axis=0)
+    else:
+        return
+    moving = np.hypot(v[:, 0], v[:, 1]) > min_speed_mps
     if not moving.any():
         return
-    course = np.arctan2(vn[moving], ve[moving])
+    course = np.arctan2(v[moving, 1], v[moving, 0])
     off = float(np.degrees(np.median(np.abs(wrap_angle(yaw[moving] - course)))))
     if off <= max_deg:
         return

@@ -103,26 +103,6 @@ def _reference(cols: dict[str, np.ndarray], origin: Origin, path: Path) -> Refer
     )
 
 
-def _check_reference_yaw(ref: Reference) -> None:
-    """The reference's yaw against its own direction of travel (its velocity columns, else its
-    positions' rate): a compass heading written as ``yaw_deg`` would make every heading error a
-    convention's, so it is refused, saying so."""
-    if ref.t_s.size < 2:
-        return
-    if ref.v_enu_mps is not None:
-        ve, vn = ref.v_enu_mps[:, 0], ref.v_enu_mps[:, 1]
-    else:
-        ve, vn = (np.gradient(ref.p_enu_m[:, k], ref.t_s) for k in (0, 1))
-    check_yaw_follows_course(
-        "reference.csv yaw_deg",
-        ref.yaw_rad,
-        ve,
-        vn,
-        ref.source,
-        swapped_hint=COMPASS_YAW_HINT,
-    )
-
-
 def check_nav_coverage(t_gps_s: np.ndarray, eph: Ephemerides, nav_path: Path | None) -> None:
     """Raise unless every observation epoch has some GPS ephemeris with ``|t - toe| <= NAV_MAX_AGE_S``.
 
@@ -281,8 +261,17 @@ def load_drive(path: str | Path, *, verify_images: bool = False, use_cache: bool
         extra={"origin_source": origin_source},
     )
     drive.check()
-    if drive.reference is not None:
-        _check_reference_yaw(drive.reference)
+    ref = drive.reference
+    if ref is not None:  # a compass heading as yaw_deg would make every heading error a convention's
+        check_yaw_follows_course(
+            "reference.csv yaw_deg",
+            ref.t_s,
+            ref.yaw_rad,
+            ref.source,
+            swapped_hint=COMPASS_YAW_HINT,
+            v_en_mps=None if ref.v_enu_mps is None else ref.v_enu_mps[:, :2],
+            p_en_m=ref.p_enu_m[:, :2],
+        )
     for stream in (drive.can, drive.camera, drive.reference):
         if stream is not None:
             _check_overlap(stream.t_s, obs, stream.source)

@@ -80,18 +80,15 @@ def read_trajectory(path: str | Path) -> Trajectory:
         yaw = np.radians(cols["yaw_deg"])
         lat, lon, h = cols["lat_deg"], cols["lon_deg"], cols["height_m"]
         roll, pitch = np.radians(cols["roll_deg"]), np.radians(cols["pitch_deg"])
-        if "ve_mps" in cols and "vn_mps" in cols:
-            ve, vn = cols["ve_mps"], cols["vn_mps"]
-        else:
-            p = lla_to_enu(lat, lon, h, Origin(float(lat[0]), float(lon[0]), float(h[0])))
-            ve, vn = np.gradient(p[:, 0], t), np.gradient(p[:, 1], t)
+        has_v = "ve_mps" in cols and "vn_mps" in cols
         check_yaw_follows_course(
             "yaw_deg",
+            t,
             yaw,
-            ve,
-            vn,
             path,
             swapped_hint=COMPASS_YAW_HINT,
+            v_en_mps=np.column_stack([cols["ve_mps"], cols["vn_mps"]]) if has_v else None,
+            p_en_m=None if has_v else lla_to_enu(lat, lon, h, Origin(lat[0], lon[0], h[0]))[:, :2],
         )
     elif all(c in header for c in _NED_COLUMNS.values()):
         cols = read_csv(path, tuple(_NED_COLUMNS.values()))
@@ -101,11 +98,11 @@ def read_trajectory(path: str | Path) -> Trajectory:
         yaw = np.radians(90.0 - c["heading"])
         check_yaw_follows_course(
             "heading",
+            t,
             yaw,
-            c["ve"],
-            c["vn"],
             path,
             swapped_hint="the column holds a yaw from east, counter-clockwise: write heading = 90 deg - yaw",
+            v_en_mps=np.column_stack([c["ve"], c["vn"]]),
         )
         lat, lon, h = c["lat"], c["lon"], c["h"]
         roll, pitch = np.radians(c["roll"]), -np.radians(c["pitch"])

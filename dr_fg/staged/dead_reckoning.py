@@ -66,8 +66,8 @@ def gyro_heading_at(
     scalar or (N,) at ``t_s``) before integration; the heading is linear between samples. Query times
     outside ``[t_s[0], t_s[-1]]`` give NaN.
     """
-    t = as_times("CAN times", t_s, min_size=2)
-    heading = integrate_yaw_rate(t, calibrated_yaw_rate(yaw_rate_radps, bias_radps, gyro_scale_correction))
+    heading = integrate_yaw_rate(t_s, calibrated_yaw_rate(yaw_rate_radps, bias_radps, gyro_scale_correction))
+    t = np.asarray(t_s, dtype=float)  # exact: integrate_yaw_rate has refused a narrower float
     tq = as_float64("query times", t_query_s)
     out = np.interp(tq, t, heading)
     return np.where((tq >= t[0]) & (tq <= t[-1]), out, np.nan)
