@@ -39,6 +39,10 @@ class FrameTracks:
     parallax_px : median flow since the last keyframe with the camera rotation taken out (the rotation of
         the essential matrix), undistorted pixels; the plain median flow on a stationary or failed frame,
         0 on a started one.
+    R_frame_keyframe : (3, 3) the camera's rotation since the last keyframe from the images alone (the
+        essential matrix's: keyframe camera coordinates into this frame's), identity on a stationary
+        frame (its flow is below any measurable rotation) and on a started one; None on a failed frame.
+        On a frame that became a keyframe it is the rotation from the previous keyframe.
     """
 
     t_s: float
@@ -49,6 +53,7 @@ class FrameTracks:
     is_keyframe: bool
     status: str
     parallax_px: float
+    R_frame_keyframe: np.ndarray | None = None
 
     @property
     def n_inliers(self) -> int:
@@ -216,7 +221,15 @@ class FrontEnd:
         status = STATUS_STARTED if ok else STATUS_FAILED
         px = self._to_full(self._pts)
         out = FrameTracks(
-            t_s, self._ids.copy(), px, self._kf_undist.copy(), np.full(self._ids.size, ok), ok, status, 0.0
+            t_s,
+            self._ids.copy(),
+            px,
+            self._kf_undist.copy(),
+            np.full(self._ids.size, ok),
+            ok,
+            status,
+            0.0,
+            np.eye(3) if ok else None,
         )
         if not ok:
             self._reset()
@@ -245,14 +258,15 @@ class FrontEnd:
         flow = float(np.median(np.linalg.norm(und - kf_u, axis=1))) if ids.size else 0.0
         status = STATUS_OK
         parallax = flow
-        rotation_rad = 0.0
+        rotation_rad, R = 0.0, np.eye(3)
         if ids.size < cfg.min_tracks:
             inlier = np.zeros(ids.size, dtype=bool)
         elif flow < cfg.min_motion_px:
             inlier = np.ones(ids.size, dtype=bool)
             status = STATUS_STATIONARY
         else:
-            inlier, parallax, rotation_rad = self._epipolar_inliers(kf_u, und)
+            inlier, parallax, R = self._epipolar_inliers(kf_u, und)
+            rotation_rad = float(rotation_angle_rad(R))
         if inlier.sum() < cfg.min_tracks:
             self._reset()
             return FrameTracks(t_s, ids, px, und, inlier, False, STATUS_FAILED, parallax)
@@ -271,16 +285,17 @@ class FrontEnd:
             px = np.concatenate([px, self._to_full(self._pts[n_old:])])
             und = np.concatenate([und, self._kf_undist[n_old:]])
             inlier = np.concatenate([inlier, np.ones(self._ids.size - n_old, dtype=bool)])
-        return FrameTracks(t_s, ids, px, und, inlier, is_kf, status, parallax)
+        return FrameTracks(t_s, ids, px, und, inlier, is_kf, status, parallax, R)
 
-    def _epipolar_inliers(self, kf_u: np.ndarray, und: np.ndarray) -> tuple[np.ndarray, float, float]:
+    def _epipolar_inliers(self, kf_u: np.ndarray, und: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
         """RANSAC inliers of the essential matrix from the keyframe, the median rotation-compensated flow
-        of the inliers (translational parallax, undistorted pixels) and the rotation angle (rad)."""
+        of the inliers (translational parallax, undistorted pixels) and the rotation (keyframe camera
+        coordinates into the frame's; identity where no essential matrix was found)."""
         E, mask = cv2.findEssentialMat(
             kf_u, und, self.K, cv2.RANSAC, self.config.ransac_confidence, self.config.ransac_threshold_px
         )
         if E is None or mask is None or E.shape[0] < 3:
-            return np.zeros(len(und), dtype=bool), 0.0, 0.0
+            return np.zeros(len(und), dtype=bool), 0.0, np.eye(3)
         E = E[:3]  # stacked solutions come only from minimal input: take the first
         inlier = mask[:, 0].astype(bool)
         # E's two candidate rotations differ by a half turn about the baseline, so between a keyframe and
@@ -292,4 +307,4 @@ class FrontEnd:
         H = self.K @ R @ np.linalg.inv(self.K)
         rotated = cv2.perspectiveTransform(kf_u[inlier].reshape(-1, 1, 2), H).reshape(-1, 2)
         parallax = float(np.median(np.linalg.norm(und[inlier] - rotated, axis=1)))
-        return inlier, parallax, float(rotation_angle_rad(R))
+        return inlier, parallax, R
