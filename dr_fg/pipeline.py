@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dr_fg import __version__
 from dr_fg.antenna import body_motion
+from dr_fg.camera_timing import ImageYaw, ImageYawChain, camera_clock_lag, check_camera_clock
 from dr_fg.can_timing import CanTimeOffset, can_clock_lag, check_can_clock, estimate_can_time_offset
 from dr_fg.can_units import CanUnits, can_unit_ratios, check_can_units
 from dr_fg.errors import ConfigError, DataError, DrFgError, EstimationError
@@ -71,6 +72,13 @@ class RunConfig(BaseModel):
         description="How late can.csv's stamps run against GPS time, s, taken off them before any method "
         "runs; 'estimate': the offset estimated from the yaw rate against the Doppler headings in the "
         "turns (dr_fg.can_timing), taken off where it is significant. Every run reports the estimate.",
+    )
+    camera_time_offset: float = Field(
+        0.0,
+        description="How late camera/frames.csv's stamps run against the CAN log's (GPS) time, s, taken "
+        "off them before any method runs. Every camera method checks the frames' clock against the gyro "
+        "(dr_fg.camera_timing) and stops where they run a second or more off; metrics.json gives the lag "
+        "found (camera_clock).",
     )
     receiver_track: Literal["fixes", "dead-reckoning"] = Field(
         "fixes",
@@ -179,6 +187,17 @@ class RunContext:
         calibrates), turned from the antenna's course by the calibrated yaw rate."""
         return accepted_conventional(self.drive, self.gnss, self.config, self.calibrated_can()[1])[0]
 
+    def camera_clock(self, image: ImageYaw) -> dict:
+        """The frames' clock against the CAN's from the images' turns (:func:`camera_clock_lag`, against
+        the calibrated yaw rate), JSON-ready; raises :class:`DataError`, naming camera/frames.csv, where
+        the frames clearly run a second or more off (:func:`check_camera_clock`). The first camera
+        method's is kept (the VO and the joint graph track the same frames)."""
+        if "camera_clock" not in self._cache:
+            lag = camera_clock_lag(image, self.t_can_s, self.calibrated_can()[1])
+            check_camera_clock(lag, self.drive.camera.source)
+            self._cache["camera_clock"] = lag.as_dict()
+        return self._cache["camera_clock"]
+
     def vo(self):
         if "vo" not in self._cache:
             self._cache["vo"] = run_visual_odometry(self)
@@ -251,11 +270,14 @@ def applied_can_time_offset(timing: CanTimeOffset, config: RunConfig) -> float:
     return timing.offset_s if timing.significant() else 0.0
 
 
-def can_shifted(drive: Drive, offset_s: float) -> Drive:
-    """The drive with ``offset_s`` taken off its CAN stamps (the drive itself where it is 0)."""
-    if offset_s == 0.0:
-        return drive
-    return replace(drive, can=replace(drive.can, t_s=drive.can.t_s - offset_s))
+def stamps_shifted(drive: Drive, *, can_s: float = 0.0, camera_s: float = 0.0) -> Drive:
+    """The drive with ``can_s`` taken off its CAN stamps and ``camera_s`` off its frame stamps (the
+    drive itself where both are 0)."""
+    if can_s != 0.0:
+        drive = replace(drive, can=replace(drive.can, t_s=drive.can.t_s - can_s))
+    if camera_s != 0.0 and drive.camera is not None:
+        drive = replace(drive, camera=replace(drive.camera, t_s=drive.camera.t_s - camera_s))
+    return drive
 
 
 def can_gap_metrics(drive: Drive) -> dict:
@@ -471,7 +493,12 @@ def run_visual_odometry(ctx: RunContext):
         raise ConfigError(f"{ctx.drive.path}: the VO methods need camera/ images, and this drive has none")
     wheel, _ = ctx.calibrated_can()
     report = None if ctx.progress is None else (lambda i, n: ctx.progress("visual odometry", i, n))
-    return run_vo(ctx.drive.camera, ctx.drive.can.t_s, wheel, config=ctx.config.vo, progress=report)
+    res = run_vo(ctx.drive.camera, ctx.drive.can.t_s, wheel, config=ctx.config.vo, progress=report)
+    chain = ImageYawChain(ctx.drive.camera.calibration.T_body_camera[:3, :3])
+    for tracks in res.tracks:
+        chain.add(tracks)
+    ctx.camera_clock(chain.result())  # the frames' clock, before anything is made of their poses
+    return res
 
 
 def _start_yaw(ctx: RunContext, rel: Trajectory, fixes) -> float:
@@ -685,7 +712,8 @@ class Pipeline:
         self.config = self.config.model_copy(update={"methods": methods})
         units, timing = self._timed("can checks", lambda: can_checks(drive, gnss, self.config))
         applied = applied_can_time_offset(timing, self.config)
-        logged_can, drive = drive.can, can_shifted(drive, applied)
+        logged_can = drive.can
+        drive = stamps_shifted(drive, can_s=applied, camera_s=self.config.camera_time_offset)
         track = None
         if self.config.receiver_track == "dead-reckoning":
             gnss, track = self._timed(
@@ -698,6 +726,11 @@ class Pipeline:
             metrics["receiver_track"] = track
         metrics["skipped_methods"] = skipped
         metrics["can_timing"] = can_timing_metrics(timing, applied, logged_can)
+        if "camera_clock" in ctx._cache:
+            metrics["camera_clock"] = {
+                **ctx._cache["camera_clock"],
+                "applied_offset_s": self.config.camera_time_offset,
+            }
         metrics["can_gaps"] = can_gap_metrics(drive)
         metrics["gnss_records_not_read"] = dict(drive.gnss.records_not_read)
         metrics["doppler_fit"] = gnss.doppler_fit.as_dict()

@@ -49,6 +49,8 @@ def _online(ctx: RunContext, use_camera: bool) -> tuple[OnlineResult, float]:
         t0 = time.perf_counter()
         smoother = OnlineSmoother(joint_inputs(ctx, camera=cam), cfg, ctx.config.vo.frontend)
         res = smoother.run(progress=report)
+        if res.image_yaw is not None:  # the frames' clock, before anything is made of their poses
+            ctx.camera_clock(res.image_yaw)
         ctx._cache[key] = (res, time.perf_counter() - t0)
     return ctx._cache[key]
 

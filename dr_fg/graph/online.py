@@ -32,6 +32,7 @@ import gtsam
 import numpy as np
 
 from dr_fg.antenna import antenna_motion
+from dr_fg.camera_timing import ImageYaw, ImageYawChain
 from dr_fg.errors import EstimationError
 from dr_fg.graph.builder import DopplerFactorRecord, FactorBuilder, NodeState, node_keys, segment_keys
 from dr_fg.graph.config import JointConfig, SmootherConfig
@@ -78,6 +79,8 @@ class OnlineResult:
     K : (3, 3) the estimated intrinsics at the end of the drive, px, or None where they are held fixed.
     rejection_weight : robust weight below which a Doppler measurement counts as rejected.
     counts : JSON-ready counts (epochs used / outside the CAN span / without satellites, landmarks ...).
+    image_yaw : the frames' body yaw from the images alone (:class:`dr_fg.camera_timing.ImageYawChain`),
+        or None without a camera.
     """
 
     node_t_s: np.ndarray
@@ -99,6 +102,7 @@ class OnlineResult:
     counts: dict
     T_body_camera: np.ndarray | None = None
     K: np.ndarray | None = None
+    image_yaw: ImageYaw | None = None
 
     def batch_graph(self) -> gtsam.NonlinearFactorGraph:
         """The factors the smoother itself used: ``graph`` without the ``dropped`` observations.
@@ -239,11 +243,13 @@ class OnlineSmoother:
         n_no_sats = n_in_gap = 0
         calibration = None if cam is None else cam.calibration
         ahead = TracksAhead(calibration, self.frontend_config, t_f, cam, frames, cfg.frontend_queue)
+        chain = None if cam is None else ImageYawChain(cam.calibration.T_body_camera[:3, :3])
         with ahead:
             for ev in events.tolist():
                 if order[ev] == 1:
                     f = int(index[ev])
                     ft = ahead.next(f)
+                    chain.add(ft)
                     if not ft.is_keyframe or ft.status == STATUS_FAILED:
                         continue
                     if pair[f] >= 0:
@@ -323,6 +329,7 @@ class OnlineSmoother:
             counts=counts,
             T_body_camera=self.body_T_camera() if self._estimates_extrinsic() else None,
             K=self.camera_K() if self._estimates_intrinsics() else None,
+            image_yaw=None if chain is None else chain.result(),
         )
 
     # -------------------------------------------------------------- helpers
