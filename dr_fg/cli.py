@@ -374,7 +374,7 @@ def _print_table(metrics: dict) -> None:
     notes = _reference_notes(metrics) + _skipped_notes(metrics) + _mounting_notes(diagnostics)
     notes += _focal_notes(diagnostics)
     notes += _calibration_notes(metrics)
-    for line in notes + _timing_notes(metrics) + _gap_notes(metrics):
+    for line in notes + _timing_notes(metrics) + _camera_clock_notes(metrics) + _gap_notes(metrics):
         console.print(line, markup=False)  # notes name config sections in [brackets]
 
 
@@ -426,6 +426,29 @@ def _timing_notes(metrics: dict) -> list[str]:
             f"{_lever_text(timing['lever_x_equivalent_m'])}"
         ]
     return []
+
+
+CAMERA_LAG_NOTE_S = 0.05
+"""A camera clock lag below a second is noted from this size up (at 0.3 rad/s, 0.9 deg of yaw between
+a frame and the gyro), where it fits clearly better than the stamps (1.5 times)."""
+
+
+def _camera_clock_notes(metrics: dict) -> list[str]:
+    """A line when the frame stamps were moved, or when they run a sub-second lag off the CAN's that
+    fits clearly better than the stamps (seconds off stop the run)."""
+    clock = metrics.get("camera_clock")
+    if not clock:
+        return []
+    if clock["applied_offset_s"]:
+        return [f"note: the frame stamps were moved {-clock['applied_offset_s']:+.3f} s (camera_time_offset)"]
+    lag, best, stamped = clock["lag_s"], clock["mismatch_degps"], clock["mismatch_as_stamped_degps"]
+    if lag is None or abs(lag) < CAMERA_LAG_NOTE_S or not stamped >= 1.5 * best:
+        return []
+    return [
+        f"note: the camera's frames match the gyro best {1e3 * lag:+.0f} ms from their stamps (mean "
+        f"mismatch {best:.2f} against {stamped:.2f} deg/s as stamped); correct camera/frames.csv's times, "
+        "or give camera_time_offset in s in a --config file"
+    ]
 
 
 # A fit locked out by its own history turns away nearly every late reference (Nagoya, 19 minutes: the

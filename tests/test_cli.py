@@ -506,6 +506,35 @@ def test_the_table_notes_the_can_timing(capsys, timing, expected):
         assert expected in out
 
 
+@pytest.mark.parametrize(
+    ("lag_s", "best", "stamped", "applied", "expected"),
+    [
+        (0.0, 0.11, 0.11, 0.0, None),
+        (0.04, 0.11, 0.18, 0.0, None),  # under 50 ms
+        (0.25, 0.30, 0.40, 0.0, None),  # barely better than as stamped
+        (None, None, None, 0.0, None),  # nothing to compare
+        (
+            -0.25,
+            0.11,
+            0.95,
+            0.0,
+            "note: the camera's frames match the gyro best -250 ms from their stamps (mean mismatch 0.11 "
+            "against 0.95 deg/s as stamped); correct camera/frames.csv's times, or give camera_time_offset",
+        ),
+        (0.0, 0.11, 0.11, -18.0, "note: the frame stamps were moved +18.000 s (camera_time_offset)"),
+    ],
+)
+def test_the_table_notes_the_camera_clock(capsys, lag_s, best, stamped, applied, expected):
+    clock = {"lag_s": lag_s, "mismatch_degps": best, "mismatch_as_stamped_degps": stamped}
+    _print_table(
+        {"drive": {"name": "d"}, "methods": {}, "camera_clock": {**clock, "applied_offset_s": applied}}
+    )
+    out = " ".join(capsys.readouterr().out.split())
+    assert ("note:" in out) is (expected is not None)
+    if expected:
+        assert expected in out
+
+
 def test_the_table_notes_gaps_in_the_can_log(capsys):
     gaps = {"threshold_s": 0.1, "count": 2, "total_s": 3.5, "longest_s": 3.01, "longest_start_t_s": 1000.25}
     _print_table({"drive": {"name": "d"}, "methods": {}, "can_gaps": gaps})
