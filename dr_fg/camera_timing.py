@@ -17,12 +17,14 @@ or more clearly fits better than the stamps as written.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
-from dr_fg.can_timing import GPS_MINUS_UTC_S
+from dr_fg.can_timing import GPS_MINUS_UTC_S, search_lag
 from dr_fg.checks import as_times
 from dr_fg.errors import DataError
+from dr_fg.staged.dead_reckoning import integrate_yaw_rate
 from dr_fg.vo.frontend import STATUS_STARTED, FrameTracks
 
 _MAX_SPANS = 4000
@@ -120,7 +122,7 @@ def _spans(image: ImageYaw, span_s: float) -> tuple[np.ndarray, np.ndarray, floa
     return i[::step], j[::step], each_s
 
 
-def _mismatch(lags_s, ti, tj, d_image, can_t_s, heading_rad, min_inside: int) -> np.ndarray:
+def _mismatch(lags_s, *, ti, tj, d_image, can_t_s, heading_rad, min_inside: int) -> np.ndarray:
     """Mean |image yaw change - gyro yaw change| per second over the spans the CAN log covers at the
     stamps moved by each lag (L,), rad/s (inf where fewer than ``min_inside`` are covered)."""
     lag = np.asarray(lags_s, dtype=float)[:, None]
@@ -167,20 +169,19 @@ def camera_clock_lag(
     ti, tj = image.t_s[i], image.t_s[j]
     d_image = image.yaw_rad[j] - image.yaw_rad[i]
     turning_s = np.count_nonzero(np.abs(d_image) / (tj - ti) > np.radians(TURNING_DEGPS)) * each_s
-    heading = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
-    args = (ti, tj, d_image, t, heading, max(1, i.size // 2))
-    coarse = np.arange(-max_lag_s, max_lag_s + 0.5 * coarse_step_s, coarse_step_s)
-    best = coarse[int(np.argmin(_mismatch(coarse, *args)))]
-    fine = best + np.arange(-coarse_step_s, coarse_step_s + 0.5 * fine_step_s, fine_step_s)
-    m = _mismatch(fine, *args)
-    k = int(np.argmin(m))
-    at_zero = float(_mismatch([0.0], *args)[0])
+    heading = integrate_yaw_rate(t, w)
+    mismatch = partial(
+        _mismatch,
+        ti=ti,
+        tj=tj,
+        d_image=d_image,
+        can_t_s=t,
+        heading_rad=heading,
+        min_inside=max(1, i.size // 2),
+    )
+    lag, at_lag, at_zero = search_lag(mismatch, max_lag_s, coarse_step_s, fine_step_s)
     return CameraClockLag(
-        round(float(fine[k]), 6),  # the grid's sums leave 1e-16 where the lag is 0
-        float(np.degrees(m[k])),
-        float(np.degrees(at_zero)),
-        int(i.size),
-        float(turning_s),
+        lag, float(np.degrees(at_lag)), float(np.degrees(at_zero)), int(i.size), float(turning_s)
     )
 
 

@@ -32,6 +32,7 @@ to 4009 m per 100 m).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -257,14 +258,26 @@ def can_clock_lag(
     rt, rv = rt[keep], rv[keep]
     if rt.size == 0:
         return CanClockLag(np.nan, np.nan, np.nan, 0)
-    min_inside = max(1, rt.size // 2)
+    mismatch = partial(
+        _mismatch, can_t_s=t, wheel_mps=w, ref_t_s=rt, ref_mps=rv, min_inside=max(1, rt.size // 2)
+    )
+    lag, at_lag, at_zero = search_lag(mismatch, max_lag_s, coarse_step_s, fine_step_s)
+    return CanClockLag(lag, at_lag, at_zero, int(rt.size))
+
+
+def search_lag(
+    mismatch, max_lag_s: float, coarse_step_s: float, fine_step_s: float
+) -> tuple[float, float, float]:
+    """The lag within ``max_lag_s`` either way at which ``mismatch`` (lags (L,) -> (L,)) is least: in
+    ``coarse_step_s``, then in ``fine_step_s`` about the best coarse lag. Returns the lag (s), the
+    mismatch there and the mismatch at lag 0."""
     coarse = np.arange(-max_lag_s, max_lag_s + 0.5 * coarse_step_s, coarse_step_s)
-    best = coarse[int(np.argmin(_mismatch(coarse, t, w, rt, rv, min_inside)))]
+    best = coarse[int(np.argmin(mismatch(coarse)))]
     fine = best + np.arange(-coarse_step_s, coarse_step_s + 0.5 * fine_step_s, fine_step_s)
-    m = _mismatch(fine, t, w, rt, rv, min_inside)
+    m = mismatch(fine)
     k = int(np.argmin(m))
-    at_zero = float(_mismatch([0.0], t, w, rt, rv, min_inside)[0])
-    return CanClockLag(float(fine[k]), float(m[k]), at_zero, int(rt.size))
+    # the grid's sums leave 1e-16 where the lag is 0
+    return round(float(fine[k]), 9), float(m[k]), float(mismatch(np.zeros(1))[0])
 
 
 def check_can_clock(lag: CanClockLag, path, *, min_fixes: int = 20, min_lag_s: float = 1.0) -> None:
