@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -67,7 +67,8 @@ class RunConfig(BaseModel):
         "('prior', strictly causal). In a canyon the first accepted conventional fix can come tens of "
         "seconds into the drive, and a 3 % scale error over that stretch is metres.",
     )
-    can_time_offset: float | Literal["estimate"] = Field(
+    # a NaN or infinite offset would turn every stamp it is taken off into NaN
+    can_time_offset: Annotated[float, Field(allow_inf_nan=False)] | Literal["estimate"] = Field(
         0.0,
         description="How late can.csv's stamps run against GPS time, s, taken off them before any method "
         "runs; 'estimate': the offset estimated from the yaw rate against the Doppler headings in the "
@@ -75,6 +76,7 @@ class RunConfig(BaseModel):
     )
     camera_time_offset: float = Field(
         0.0,
+        allow_inf_nan=False,
         description="How late camera/frames.csv's stamps run against the CAN log's (GPS) time, s, taken "
         "off them before any method runs. Every camera method checks the frames' clock against the gyro "
         "(dr_fg.camera_timing) and stops where they run a second or more off; metrics.json gives the lag "

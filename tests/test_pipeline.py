@@ -147,6 +147,16 @@ def test_a_gyro_scale_error_is_calibrated_away(tmp_path):
     assert err["bias-only"]["heading_rms_deg"] > 5 * err["scale"]["heading_rms_deg"]
 
 
+@pytest.mark.parametrize("key", ["can_time_offset", "camera_time_offset"])
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_a_time_offset_must_be_finite(key, value):
+    from dr_fg.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=f"{key}.*finite"):
+        RunConfig.build(**{key: value})
+    assert getattr(RunConfig.build(**{key: -18.0}), key) == -18.0
+
+
 def test_unknown_method_and_missing_camera_are_config_errors(open_sky, tmp_path):
     from dr_fg.errors import ConfigError
 
