@@ -25,7 +25,8 @@ from dr_fg.can_timing import GPS_MINUS_UTC_S, search_lag
 from dr_fg.checks import as_times
 from dr_fg.errors import DataError
 from dr_fg.staged.dead_reckoning import integrate_yaw_rate
-from dr_fg.vo.frontend import STATUS_STARTED, FrameTracks
+from dr_fg.vo.config import FrontEndConfig
+from dr_fg.vo.frontend import STATUS_STARTED, FrameTracks, FrontEnd
 
 _MAX_SPANS = 4000
 TURNING_DEGPS = 2.0
@@ -83,6 +84,19 @@ class ImageYawChain:
         return ImageYaw(np.asarray(self._t), np.asarray(self._yaw), np.asarray(self._segment, dtype=int))
 
 
+def image_yaw(frames, config: FrontEndConfig | None = None, progress=None) -> ImageYaw:
+    """The frames' body yaw from the images alone: the front end over every frame (``frames``: a
+    :class:`dr_fg.vo.pipeline.FrameSource`), its rotations chained; ``progress(i, n)`` after each."""
+    front = FrontEnd(frames.calibration, config)
+    chain = ImageYawChain(np.asarray(frames.calibration.T_body_camera, dtype=float)[:3, :3])
+    n = len(frames)
+    for i in range(n):
+        chain.add(front.process(float(frames.t_s[i]), frames.image(i)))
+        if progress is not None:
+            progress(i + 1, n)
+    return chain.result()
+
+
 @dataclass(frozen=True)
 class CameraClockLag:
     """How far the frame stamps run from the CAN's time: ``lag_s`` (frame stamp minus CAN time of one
@@ -96,6 +110,15 @@ class CameraClockLag:
     mismatch_as_stamped_degps: float
     n_spans: int
     turning_s: float
+
+    def significant(
+        self, *, min_spans: int = 20, min_turning_s: float = 3.0, min_lag_s: float = 0.01
+    ) -> bool:
+        """Whether the lag is worth taking off: ``min_lag_s`` or more (on simulated drives the estimate
+        is within 6 ms of the truth), found over ``min_spans`` spans with the images turning for
+        ``min_turning_s`` (on a straight road the lag is not observable)."""
+        observed = self.n_spans >= min_spans and self.turning_s >= min_turning_s
+        return bool(observed and abs(self.lag_s) >= min_lag_s)
 
     def as_dict(self) -> dict:
         return {
@@ -143,7 +166,7 @@ def camera_clock_lag(
     span_s: float = 0.5,
     max_lag_s: float = 60.0,
     coarse_step_s: float = 0.25,
-    fine_step_s: float = 0.01,
+    fine_step_s: float = 0.002,
 ) -> CameraClockLag:
     """Search the lag of the frame stamps against the CAN's at which the images' yaw changes over
     ``span_s`` match the gyro's best, within ``max_lag_s`` either way: in ``coarse_step_s``, then in
@@ -198,7 +221,7 @@ def check_camera_clock(
     seconds off the CAN's: at least ``min_spans`` spans, the images turning for ``min_turning_s`` (on a
     straight road the lag is not observable), and a best lag of ``min_lag_s`` or more that
     matches at least three times (and ``min_gain_degps``) better than the stamps as written."""
-    if lag.n_spans < min_spans or lag.turning_s < min_turning_s or not abs(lag.lag_s) >= min_lag_s:
+    if not lag.significant(min_spans=min_spans, min_turning_s=min_turning_s, min_lag_s=min_lag_s):
         return
     best, stamped = lag.mismatch_degps, lag.mismatch_as_stamped_degps
     if not (stamped >= 3.0 * best and stamped - best >= min_gain_degps):

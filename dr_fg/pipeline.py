@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dr_fg import __version__
 from dr_fg.antenna import body_motion
-from dr_fg.camera_timing import ImageYaw, ImageYawChain, camera_clock_lag, check_camera_clock
+from dr_fg.camera_timing import ImageYaw, ImageYawChain, camera_clock_lag, check_camera_clock, image_yaw
 from dr_fg.can_timing import CanTimeOffset, can_clock_lag, check_can_clock, estimate_can_time_offset
 from dr_fg.can_units import CanUnits, can_unit_ratios, check_can_units
 from dr_fg.errors import ConfigError, DataError, DrFgError, EstimationError
@@ -74,13 +74,13 @@ class RunConfig(BaseModel):
         "runs; 'estimate': the offset estimated from the yaw rate against the Doppler headings in the "
         "turns (dr_fg.can_timing), taken off where it is significant. Every run reports the estimate.",
     )
-    camera_time_offset: float = Field(
+    camera_time_offset: Annotated[float, Field(allow_inf_nan=False)] | Literal["estimate"] = Field(
         0.0,
-        allow_inf_nan=False,
         description="How late camera/frames.csv's stamps run against the CAN log's (GPS) time, s, taken "
-        "off them before any method runs. Every camera method checks the frames' clock against the gyro "
-        "(dr_fg.camera_timing) and stops where they run a second or more off; metrics.json gives the lag "
-        "found (camera_clock).",
+        "off them before any method runs; 'estimate': the lag at which the turns the images show match "
+        "the gyro's (dr_fg.camera_timing, a front-end pass over the frames before the camera methods), "
+        "taken off where it is 10 ms or more. Every camera method checks the frames' clock and stops where "
+        "they run a second or more off; metrics.json gives the lag found (camera_clock).",
     )
     receiver_track: Literal["fixes", "dead-reckoning"] = Field(
         "fixes",
@@ -272,14 +272,47 @@ def applied_can_time_offset(timing: CanTimeOffset, config: RunConfig) -> float:
     return timing.offset_s if timing.significant() else 0.0
 
 
-def stamps_shifted(drive: Drive, *, can_s: float = 0.0, camera_s: float = 0.0) -> Drive:
-    """The drive with ``can_s`` taken off its CAN stamps and ``camera_s`` off its frame stamps (the
-    drive itself where both are 0)."""
-    if can_s != 0.0:
-        drive = replace(drive, can=replace(drive.can, t_s=drive.can.t_s - can_s))
-    if camera_s != 0.0 and drive.camera is not None:
-        drive = replace(drive, camera=replace(drive.camera, t_s=drive.camera.t_s - camera_s))
-    return drive
+def uses_camera(drive: Drive, config: RunConfig) -> bool:
+    """Whether a run of ``config.methods`` on ``drive`` reads its camera images."""
+    joint = ("joint", "joint-batch") if config.graph.camera.enabled else ()
+    return drive.camera is not None and bool({*CAMERA_METHODS, *joint} & set(config.methods))
+
+
+def estimated_camera_offset(ctx: RunContext) -> tuple[float, dict]:
+    """``camera_time_offset = 'estimate'``: the lag of the frame stamps at which the turns the images
+    show match the calibrated gyro's (:func:`dr_fg.camera_timing.camera_clock_lag` over a front-end
+    pass, :func:`dr_fg.camera_timing.image_yaw`), to take off where it is significant
+    (:meth:`~dr_fg.camera_timing.CameraClockLag.significant`, else 0), and the estimate, JSON-ready.
+    A lag of a second or more is a clock in another time system, not a latency: it stops the run as
+    the check does."""
+    report = None if ctx.progress is None else (lambda i, n: ctx.progress("camera clock", i, n))
+    image = image_yaw(ctx.drive.camera, ctx.config.vo.frontend, report)
+    lag = camera_clock_lag(image, ctx.t_can_s, ctx.calibrated_can()[1])
+    check_camera_clock(lag, ctx.drive.camera.source)
+    return (lag.lag_s if lag.significant() else 0.0), lag.as_dict()
+
+
+def can_shifted(drive: Drive, offset_s: float) -> Drive:
+    """The drive with ``offset_s`` taken off its CAN stamps (the drive itself where it is 0)."""
+    if offset_s == 0.0:
+        return drive
+    return replace(drive, can=replace(drive.can, t_s=drive.can.t_s - offset_s))
+
+
+def frames_shifted(drive: Drive, camera_s: float) -> tuple[Drive, int]:
+    """The drive with ``camera_s`` taken off its frame stamps, and how many frames that moved out of
+    the CAN log's span, which are left out (a latency taken off moves the first or last frames of a
+    log stamped from the same start past its ends). Frames outside it before stay, for the VO's
+    check to name."""
+    if camera_s == 0.0 or drive.camera is None:
+        return drive, 0
+    cam, t_can = drive.camera, drive.can.t_s
+    t = cam.t_s - camera_s
+    inside_before = (cam.t_s >= t_can[0]) & (cam.t_s <= t_can[-1])
+    keep = ~inside_before | ((t >= t_can[0]) & (t <= t_can[-1]))
+    files = tuple(f for f, k in zip(cam.files, keep, strict=True) if k)
+    shifted = replace(cam, t_s=t[keep], files=files)
+    return replace(drive, camera=shifted), int(np.count_nonzero(~keep))
 
 
 def can_gap_metrics(drive: Drive) -> dict:
@@ -714,13 +747,21 @@ class Pipeline:
         self.config = self.config.model_copy(update={"methods": methods})
         units, timing = self._timed("can checks", lambda: can_checks(drive, gnss, self.config))
         applied = applied_can_time_offset(timing, self.config)
-        logged_can = drive.can
-        drive = stamps_shifted(drive, can_s=applied, camera_s=self.config.camera_time_offset)
+        logged_can, drive = drive.can, can_shifted(drive, applied)
         track = None
         if self.config.receiver_track == "dead-reckoning":
             gnss, track = self._timed(
                 "receiver track", lambda: dead_reckoned_products(drive, gnss, self.config)
             )
+        camera_s, camera_estimate = self.config.camera_time_offset, None
+        if camera_s == "estimate":
+            camera_s = 0.0
+            if uses_camera(drive, self.config):
+                camera_s, camera_estimate = self._timed(
+                    "camera clock",
+                    lambda: estimated_camera_offset(RunContext(drive, self.config, gnss, self.progress)),
+                )
+        drive, n_frames_left_out = frames_shifted(drive, camera_s)
         ctx = RunContext(drive, self.config, gnss, self.progress)
         results = {m: self._timed(m, lambda m=m: METHODS[m](ctx)) for m in methods}
         metrics = self._evaluate(ctx, results)
@@ -731,7 +772,9 @@ class Pipeline:
         if "camera_clock" in ctx._cache:
             metrics["camera_clock"] = {
                 **ctx._cache["camera_clock"],
-                "applied_offset_s": self.config.camera_time_offset,
+                "applied_offset_s": camera_s,
+                "n_frames_left_out": n_frames_left_out,
+                "estimate": camera_estimate,
             }
         metrics["can_gaps"] = can_gap_metrics(drive)
         metrics["gnss_records_not_read"] = dict(drive.gnss.records_not_read)

@@ -164,6 +164,16 @@ def canyon(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def late(canyon):
+    """The drive with its frames stamped 0.1 s late (the last ones, then past the CAN log, left out)."""
+    drive, _ = canyon
+    cam = drive.camera
+    keep = cam.t_s + 0.1 <= drive.can.t_s[-1]
+    files = tuple(f for f, k in zip(cam.files, keep, strict=True) if k)
+    return replace(drive, camera=replace(cam, t_s=cam.t_s[keep] + 0.1, files=files))
+
+
+@pytest.fixture(scope="module")
 def as_simulated(canyon):
     """The ``vo`` method's result and metrics on the drive as simulated."""
     drive, _ = canyon
@@ -194,3 +204,37 @@ def test_the_offset_given_runs_them_as_the_drive_does(canyon, as_simulated):
     # the frames are back at the moments the drive's own were taken
     t = results["vo"].trajectory.t_s
     np.testing.assert_allclose(t, as_simulated[0].trajectory.t_s[-t.size :])
+
+
+def test_a_latency_is_estimated_and_taken_off_when_asked(late):
+    cfg = RunConfig.build(methods=("vo",), camera_time_offset="estimate")
+    _, results, metrics = Pipeline(late.path, cfg).estimate(late)
+    clock = metrics["camera_clock"]
+    assert clock["estimate"]["lag_s"] == pytest.approx(0.1, abs=0.01)
+    assert clock["applied_offset_s"] == clock["estimate"]["lag_s"]
+    assert abs(clock["lag_s"]) <= 0.01  # what the VO's own frames show after the offset is taken off
+    # the frames the offset moved out of the CAN log are left out, and counted
+    t = late.camera.t_s - clock["applied_offset_s"]
+    inside = (t >= late.can.t_s[0]) & (t <= late.can.t_s[-1])
+    assert clock["n_frames_left_out"] == np.count_nonzero(~inside)
+    np.testing.assert_allclose(results["vo"].trajectory.t_s, t[inside])
+
+
+def test_the_estimate_passes_a_drive_as_simulated_and_stops_seconds_off(canyon):
+    drive, early = canyon
+    cfg = RunConfig.build(methods=("vo",), camera_time_offset="estimate")
+    pipeline = Pipeline(drive.path, cfg)
+    ctx, _, metrics = pipeline.estimate(drive)
+    assert abs(metrics["camera_clock"]["estimate"]["lag_s"]) < 0.01  # 0.006 s when measured
+    assert metrics["camera_clock"]["applied_offset_s"] == 0.0
+    assert "camera clock" in pipeline.timings_s
+    with pytest.raises(DataError, match=r"frame stamps run -5\.0 s"):
+        Pipeline(early.path, cfg).estimate(early)
+
+
+def test_a_run_without_a_camera_method_makes_no_estimate(canyon):
+    drive, _ = canyon
+    cfg = RunConfig.build(methods=("imu+gps-tc",), camera_time_offset="estimate")
+    pipeline = Pipeline(drive.path, cfg)
+    _, _, metrics = pipeline.estimate(drive)
+    assert "camera_clock" not in metrics and "camera clock" not in pipeline.timings_s
