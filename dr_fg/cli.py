@@ -440,7 +440,11 @@ def _camera_clock_notes(metrics: dict) -> list[str]:
     if not clock:
         return []
     if clock["applied_offset_s"]:
-        return [f"note: the frame stamps were moved {-clock['applied_offset_s']:+.3f} s (camera_time_offset)"]
+        how = ", estimated from the images' turns" if clock.get("estimate") else ""
+        out = clock.get("n_frames_left_out", 0)
+        left = f"; {out} frame(s) it moved past the CAN log's ends left out" if out else ""
+        moved = -clock["applied_offset_s"]
+        return [f"note: the frame stamps were moved {moved:+.3f} s (camera_time_offset{how}){left}"]
     lag, best, stamped = clock["lag_s"], clock["mismatch_degps"], clock["mismatch_as_stamped_degps"]
     if lag is None or abs(lag) < CAMERA_LAG_NOTE_S or not stamped >= 1.5 * best:
         return []

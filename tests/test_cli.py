@@ -522,13 +522,22 @@ def test_the_table_notes_the_can_timing(capsys, timing, expected):
             "against 0.95 deg/s as stamped); correct camera/frames.csv's times, or give camera_time_offset",
         ),
         (0.0, 0.11, 0.11, -18.0, "note: the frame stamps were moved +18.000 s (camera_time_offset)"),
+        (
+            0.0,
+            0.11,
+            0.11,
+            0.054,
+            "note: the frame stamps were moved -0.054 s (camera_time_offset, estimated from the images' "
+            "turns); 1 frame(s) it moved past the CAN log's ends left out",
+        ),
     ],
 )
 def test_the_table_notes_the_camera_clock(capsys, lag_s, best, stamped, applied, expected):
     clock = {"lag_s": lag_s, "mismatch_degps": best, "mismatch_as_stamped_degps": stamped}
-    _print_table(
-        {"drive": {"name": "d"}, "methods": {}, "camera_clock": {**clock, "applied_offset_s": applied}}
-    )
+    clock |= {"applied_offset_s": applied, "n_frames_left_out": 0, "estimate": None}
+    if applied == 0.054:
+        clock |= {"n_frames_left_out": 1, "estimate": {"lag_s": 0.054}}
+    _print_table({"drive": {"name": "d"}, "methods": {}, "camera_clock": clock})
     out = " ".join(capsys.readouterr().out.split())
     assert ("note:" in out) is (expected is not None)
     if expected:
