@@ -440,8 +440,8 @@ def _camera_clock_notes(metrics: dict) -> list[str]:
     if not clock:
         return []
     if clock["applied_offset_s"]:
-        how = ", estimated from the images' turns" if clock.get("estimate") else ""
-        out = clock.get("n_frames_left_out", 0)
+        how = ", estimated from the images' turns" if clock["estimate"] else ""
+        out = clock["n_frames_left_out"]
         left = f"; {out} frame(s) it moved past the CAN log's ends left out" if out else ""
         moved = -clock["applied_offset_s"]
         return [f"note: the frame stamps were moved {moved:+.3f} s (camera_time_offset{how}){left}"]

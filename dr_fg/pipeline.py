@@ -17,7 +17,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dr_fg import __version__
 from dr_fg.antenna import body_motion
-from dr_fg.camera_timing import ImageYaw, ImageYawChain, camera_clock_lag, check_camera_clock, image_yaw
+from dr_fg.camera_timing import (
+    CameraClockLag,
+    ImageYaw,
+    ImageYawChain,
+    camera_clock_lag,
+    check_camera_clock,
+    image_yaw,
+)
 from dr_fg.can_timing import CanTimeOffset, can_clock_lag, check_can_clock, estimate_can_time_offset
 from dr_fg.can_units import CanUnits, can_unit_ratios, check_can_units
 from dr_fg.errors import ConfigError, DataError, DrFgError, EstimationError
@@ -189,15 +196,15 @@ class RunContext:
         calibrates), turned from the antenna's course by the calibrated yaw rate."""
         return accepted_conventional(self.drive, self.gnss, self.config, self.calibrated_can()[1])[0]
 
-    def camera_clock(self, image: ImageYaw) -> dict:
+    def camera_clock(self, image: ImageYaw) -> CameraClockLag:
         """The frames' clock against the CAN's from the images' turns (:func:`camera_clock_lag`, against
-        the calibrated yaw rate), JSON-ready; raises :class:`DataError`, naming camera/frames.csv, where
-        the frames clearly run a second or more off (:func:`check_camera_clock`). The first camera
-        method's is kept (the VO and the joint graph track the same frames)."""
+        the calibrated yaw rate); raises :class:`DataError`, naming camera/frames.csv, where the frames
+        clearly run a second or more off (:func:`check_camera_clock`). The first camera method's is kept
+        (the VO and the joint graph track the same frames)."""
         if "camera_clock" not in self._cache:
             lag = camera_clock_lag(image, self.t_can_s, self.calibrated_can()[1])
             check_camera_clock(lag, self.drive.camera.source)
-            self._cache["camera_clock"] = lag.as_dict()
+            self._cache["camera_clock"] = lag
         return self._cache["camera_clock"]
 
     def vo(self):
@@ -286,9 +293,7 @@ def estimated_camera_offset(ctx: RunContext) -> tuple[float, dict]:
     A lag of a second or more is a clock in another time system, not a latency: it stops the run as
     the check does."""
     report = None if ctx.progress is None else (lambda i, n: ctx.progress("camera clock", i, n))
-    image = image_yaw(ctx.drive.camera, ctx.config.vo.frontend, report)
-    lag = camera_clock_lag(image, ctx.t_can_s, ctx.calibrated_can()[1])
-    check_camera_clock(lag, ctx.drive.camera.source)
+    lag = ctx.camera_clock(image_yaw(ctx.drive.camera, ctx.config.vo.frontend, report))
     return (lag.lag_s if lag.significant() else 0.0), lag.as_dict()
 
 
@@ -771,7 +776,7 @@ class Pipeline:
         metrics["can_timing"] = can_timing_metrics(timing, applied, logged_can)
         if "camera_clock" in ctx._cache:
             metrics["camera_clock"] = {
-                **ctx._cache["camera_clock"],
+                **ctx._cache["camera_clock"].as_dict(),
                 "applied_offset_s": camera_s,
                 "n_frames_left_out": n_frames_left_out,
                 "estimate": camera_estimate,

@@ -258,7 +258,7 @@ class FrontEnd:
         flow = float(np.median(np.linalg.norm(und - kf_u, axis=1))) if ids.size else 0.0
         status = STATUS_OK
         parallax = flow
-        rotation_rad, R = 0.0, np.eye(3)
+        R = np.eye(3)
         if ids.size < cfg.min_tracks:
             inlier = np.zeros(ids.size, dtype=bool)
         elif flow < cfg.min_motion_px:
@@ -266,7 +266,6 @@ class FrontEnd:
             status = STATUS_STATIONARY
         else:
             inlier, parallax, R = self._epipolar_inliers(kf_u, und)
-            rotation_rad = float(rotation_angle_rad(R))
         if inlier.sum() < cfg.min_tracks:
             self._reset()
             return FrameTracks(t_s, ids, px, und, inlier, False, STATUS_FAILED, parallax)
@@ -274,7 +273,7 @@ class FrontEnd:
         self._ids, self._pts, self._kf_undist = ids[inlier], pts[inlier], kf_u[inlier]
         is_kf = status != STATUS_STATIONARY and (
             parallax >= cfg.keyframe_parallax_ratio * self.K[0, 0]
-            or rotation_rad >= np.radians(cfg.keyframe_rotation_deg)
+            or rotation_angle_rad(R) >= np.radians(cfg.keyframe_rotation_deg)
             or self._ids.size < cfg.keyframe_min_tracked_ratio * self._n_at_keyframe
         )
         if is_kf:
